@@ -1,0 +1,235 @@
+"""Demonstrations: collect them with a task's scripted expert, and replay them exactly.
+
+Collection runs the expert on consecutive seeds ``seed, seed + 1, ...`` and keeps only the
+successful episodes, recording the observation, the action and the full simulator state of every
+step. Replay re-runs an episode from its seed with the recorded actions and checks, step by step,
+that the simulator reaches exactly the recorded states: that is what makes a demonstration file a
+faithful record (and what a teleoperation log replayed through the simulator has to satisfy).
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from camp import envs
+from camp.data import DatasetWriter, load_dataset, read_meta, stack_steps
+from camp.video import annotate, write_video
+
+
+def _reset_expert(expert: Any, seed: int) -> None:
+    """Seed the expert too where it takes a seed (its random search order must be reproducible)."""
+    params = inspect.signature(expert.reset).parameters
+    if "seed" in params:
+        expert.reset(seed=seed)
+    else:
+        expert.reset()
+
+
+def _get_state(env) -> Any:
+    return env.unwrapped.get_state()
+
+
+def _copy_obs(obs: Any) -> Any:
+    if isinstance(obs, Mapping):
+        return {k: _copy_obs(v) for k, v in obs.items()}
+    return np.array(obs, copy=True)
+
+
+def _recording_info(env, task_id: str, obs_mode: str, env_kwargs: dict) -> tuple[str, dict, int | None]:
+    """env_id / env_kwargs / max steps for the .json; ManiSkill tasks name their own (for its tools)."""
+    max_steps = env.spec.max_episode_steps if env.spec is not None else None
+    rec = getattr(env.unwrapped, "recording_env_info", None)
+    if callable(rec):
+        info = rec()
+        return info["env_id"], dict(info["env_kwargs"]), info.get("max_episode_steps", max_steps)
+    return task_id, {"obs_mode": obs_mode, **env_kwargs}, max_steps
+
+
+@dataclass
+class CollectionSummary:
+    """What a collection run did: the file, the expert's tally and the kept episodes' seeds."""
+
+    path: Path
+    attempts: int
+    successes: int
+    kept_seeds: list[int]
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / max(self.attempts, 1)
+
+
+def run_episode(env, expert, seed: int, reset_options: dict | None = None) -> dict:
+    """Roll the expert out for one episode; returns the recorded arrays and the outcome."""
+    obs, info = env.reset(seed=seed, options=reset_options)
+    _reset_expert(expert, seed)
+    observations, states = [_copy_obs(obs)], [_get_state(env)]
+    actions, rewards, terms, truncs, succ = [], [], [], [], []
+    failure = None
+    while True:
+        action = np.asarray(expert.act(obs, info), dtype=np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        observations.append(_copy_obs(obs))
+        states.append(_get_state(env))
+        rewards.append(float(reward))
+        terms.append(bool(terminated))
+        truncs.append(bool(truncated))
+        succ.append(bool(info.get("is_success", False)))
+        failure = info.get("failure") or failure
+        if terminated or truncated:
+            break
+    return {"obs": stack_steps(observations), "env_states": stack_steps(states),
+            "actions": np.stack(actions), "rewards": np.asarray(rewards),
+            "terminated": np.asarray(terms), "truncated": np.asarray(truncs),
+            "success": np.asarray(succ), "is_success": succ[-1], "failure": failure}
+
+
+def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Path,
+                           obs_mode: str = "state", max_attempts: int | None = None,
+                           env_kwargs: dict | None = None, progress: bool = True,
+                           make_env: Callable | None = None) -> CollectionSummary:
+    """Collect ``episodes`` successful expert demonstrations of ``task_id`` into ``out`` (.h5).
+
+    Parameters
+    ----------
+    task_id
+        A registered task id, e.g. ``MemoryT/MultiGoals-v0``.
+    episodes
+        Number of successful episodes to keep.
+    seed
+        Attempt ``i`` resets the env with ``seed + i``; each kept episode records its seed.
+    out
+        The ``.h5`` to write (its ``.json`` goes beside it).
+    obs_mode
+        Observation mode recorded (``state`` is fastest; images can be re-rendered on replay).
+    max_attempts
+        Give up after this many attempts (default: ``2 * episodes + 20``).
+    """
+    env_kwargs = dict(env_kwargs or {})
+    env = (make_env or envs.make_env)(task_id, obs_mode=obs_mode, **env_kwargs)
+    expert = envs.make_expert(env, task_id)
+    max_attempts = max_attempts if max_attempts is not None else 2 * episodes + 20
+    env_id, rec_kwargs, max_steps = _recording_info(env, task_id, obs_mode, env_kwargs)
+    kept: list[int] = []
+    attempts = 0
+    source = {"task_id": task_id, "obs_mode": obs_mode, "env_kwargs": env_kwargs, "seed": seed,
+              "expert": type(expert).__name__}
+    bar = tqdm(total=episodes, desc=f"collect {task_id}", unit="demo", disable=not progress)
+    with DatasetWriter(out, env_id, rec_kwargs, max_steps, getattr(env.unwrapped, "control_mode", None),
+                       source=source) as writer:
+        while len(kept) < episodes and attempts < max_attempts:
+            episode_seed = seed + attempts
+            attempts += 1
+            ep = run_episode(env, expert, episode_seed)
+            writer.expert = {"attempts": attempts, "successes": len(kept) + int(ep["is_success"])}
+            if not ep["is_success"]:
+                bar.set_postfix(attempts=attempts, failed=attempts - len(kept) - 1)
+                continue
+            writer.add_episode(ep["obs"], ep["actions"], ep["env_states"], ep["rewards"],
+                               ep["terminated"], ep["truncated"], ep["success"],
+                               seed=episode_seed, reset_kwargs={"seed": episode_seed})
+            kept.append(episode_seed)
+            bar.update(1)
+            bar.set_postfix(attempts=attempts)
+    bar.close()
+    env.close()
+    if len(kept) < episodes:
+        raise RuntimeError(f"the expert succeeded in only {len(kept)} of {attempts} attempts on "
+                           f"{task_id}; {out} holds those. Raise --max-attempts to collect more.")
+    return CollectionSummary(Path(out), attempts, len(kept), kept)
+
+
+# ---------------------------------------------------------------------------------------------
+# replay
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, np.ndarray]:
+    if isinstance(tree, Mapping):
+        out: dict[str, np.ndarray] = {}
+        for k, v in tree.items():
+            out.update(_flatten(v, f"{prefix}/{k}" if prefix else str(k)))
+        return out
+    return {prefix or "state": np.asarray(tree)}
+
+
+def state_difference(a: Any, b: Any) -> float:
+    """Largest absolute difference between two simulator states (inf if their layouts differ)."""
+    fa, fb = _flatten(a), _flatten(b)
+    if fa.keys() != fb.keys():
+        return float("inf")
+    worst = 0.0
+    for k in fa:
+        x, y = np.asarray(fa[k], np.float64), np.asarray(fb[k], np.float64)
+        if x.shape != y.shape:
+            return float("inf")
+        if x.size:
+            worst = max(worst, float(np.max(np.abs(x - y))))
+    return worst
+
+
+def _index(tree: Any, t: int) -> Any:
+    if isinstance(tree, Mapping):
+        return {k: _index(v, t) for k, v in tree.items()}
+    return tree[t]
+
+
+@dataclass
+class ReplayResult:
+    """Outcome of replaying one recorded episode."""
+
+    episode: int
+    steps: int
+    max_state_error: float
+    first_divergence: int | None
+    success: bool
+    recorded_success: bool
+    video: Path | None = None
+
+    @property
+    def exact(self) -> bool:
+        return self.max_state_error == 0.0
+
+
+def replay_episode(demos: str | Path, episode: int = 0, video: str | Path | None = None,
+                   fps: int = 10, progress: bool = False) -> ReplayResult:
+    """Replay episode ``episode`` of a demonstration file through the simulator, step by step.
+
+    The env is reset with the recorded seed and driven with the recorded actions; after every step
+    its state is compared with the recorded one. With ``video``, the rendered frames (with a green
+    border once the task is solved) are written to an mp4.
+    """
+    meta = read_meta(demos)
+    ds = load_dataset(demos, load_env_states=True)
+    if not 0 <= episode < len(ds):
+        raise IndexError(f"{demos} holds {len(ds)} episodes; --episode must be in [0, {len(ds) - 1}]")
+    ep = ds[episode]
+    src = meta.get("source", {})
+    task_id = src.get("task_id", ds.env_id)
+    env = envs.make_env(task_id, obs_mode=src.get("obs_mode", "state"),
+                        render_mode="rgb_array" if video else None, **src.get("env_kwargs", {}))
+    reset_kwargs = dict(ep.info.get("reset_kwargs") or {"seed": ep.seed})
+    obs, info = env.reset(**reset_kwargs)
+    frames = [env.render()] if video else []
+    errors = [state_difference(_get_state(env), _index(ep.env_states, 0))] if ep.env_states is not None else [0.0]
+    success = False
+    for t in tqdm(range(ep.length), desc=f"replay episode {episode}", disable=not progress):
+        obs, _, terminated, truncated, info = env.step(ep.actions[t])
+        success = success or bool(info.get("is_success", False))
+        if ep.env_states is not None:
+            errors.append(state_difference(_get_state(env), _index(ep.env_states, t + 1)))
+        if video:
+            frames.append(annotate(env.render(), True if success else None))
+    env.close()
+    if video:
+        frames[-1] = annotate(frames[-1], success)
+        write_video(video, frames, fps=fps)
+    bad = [i for i, e in enumerate(errors) if e != 0.0]
+    return ReplayResult(episode, ep.length, max(errors), bad[0] if bad else None, success,
+                        ep.success, Path(video) if video else None)

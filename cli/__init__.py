@@ -1,0 +1,1 @@
+"""camp-cli: the project's command line (thin click wrappers over library functions)."""

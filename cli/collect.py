@@ -1,0 +1,34 @@
+"""``camp-cli collect``: expert demonstrations into the project's dataset format."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.option("--task", "task_id", required=True, help="Task id, e.g. MemoryT/MultiGoals-v0.")
+@click.option("--episodes", type=click.IntRange(min=1), default=10, show_default=True,
+              help="Successful episodes to keep.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="First reset seed; attempt i uses seed + i.")
+@click.option("--out", type=click.Path(dir_okay=False), required=True, help="Output FILE.h5.")
+@click.option("--obs-mode", default="state", show_default=True,
+              help="Observation mode to record (state, pixels, pixels_agent_pos, rgb).")
+@click.option("--max-attempts", type=click.IntRange(min=1), default=None,
+              help="Stop after this many attempts (default 2 * episodes + 20).")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
+            max_attempts: int | None, quiet: bool) -> None:
+    """Collect expert demonstrations; only successful episodes are kept."""
+    from camp.demos import collect_demonstrations
+
+    if not out.endswith(".h5"):
+        raise click.BadParameter("must end in .h5 (a .json is written beside it)", param_hint="--out")
+    try:
+        summary = collect_demonstrations(task_id, episodes, seed, out, obs_mode=obs_mode,
+                                         max_attempts=max_attempts, progress=not quiet)
+    except (ValueError, RuntimeError) as e:
+        raise click.ClickException(str(e)) from e
+    click.echo(f"wrote {summary.successes} episodes to {summary.path} "
+               f"(expert: {summary.successes}/{summary.attempts} successful attempts, "
+               f"{100 * summary.success_rate:.0f}%)")
