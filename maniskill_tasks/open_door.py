@@ -1,0 +1,122 @@
+"""Open-Door: three identical doors, one unlocked; push them one at a time until one opens."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import sapien
+import torch
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.pose import Pose
+
+from maniskill_tasks.base import MemoryManipEnv, _np
+from maniskill_tasks.definitions import open_door as D
+
+#: quaternion turning SAPIEN's joint/cylinder x axis into the world's vertical z axis
+_X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]
+
+
+@register_env("MemoryManip/OpenDoor-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+class OpenDoorEnv(MemoryManipEnv):
+    """Open-Door: push three identical doors until the unlocked one swings open.
+
+    **Description.** Three identical doors stand in a row in front of a Franka Panda, each on a
+    vertical hinge post at its +y edge, opening inwards (away from the robot). One is unlocked;
+    the hinges of the other two are locked and those doors do not move when pushed.
+
+    **Observation.** ``state``: the doors' hinge angles (3) and the row's position (2), plus
+    proprioception; ``rgb``: third-person and wrist RGB plus proprioception (see the adapter).
+
+    **Action.** 7-D absolute TCP target in the robot base frame (``pd_ee_pose``): position, XYZ
+    Euler, gripper (1 open, -1 closed).
+
+    **Hidden state.** Which door is unlocked (``privileged_info()["unlocked"]``); saved with the
+    simulator state under ``get_state_dict()["task"]``.
+
+    **Aliasing.** A locked door does not move, so after the expert has pushed one and returned
+    home the scene and the robot look as they did at the start (all doors closed, hand at home,
+    gripper open): the same observation, but at the start the expert may push any door and now
+    it must push one of the other two. Only memory of the failed push tells them apart.
+
+    **Success.** The unlocked door's hinge angle reaches 0.5 rad. No failure state (short-horizon
+    control case).
+
+    **Randomization.** The unlocked door (uniform over 3), the row's x and y (+-2 cm), the robot's
+    initial joints (Gaussian, 0.02 rad).
+
+    **Version.** v0: first version.
+    """
+
+    N_SEARCH = D.N_DOORS
+    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
+    third_camera_eye = (0.42, 0.3, 0.38)
+    third_camera_target = (0.0, 0.0, 0.04)
+
+    def _build_task_scene(self, options: dict) -> None:
+        builder = self.scene.create_articulation_builder()
+        root = builder.create_link_builder()
+        root.set_name("door_frame")
+        post_mat = sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1])
+        door_mat = sapien.render.RenderMaterial(base_color=[0.55, 0.75, 0.95, 1])
+        knob_mat = sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.15, 1])
+        h = D.DOOR_HEIGHT + D.DOOR_GAP
+        for k in range(D.N_DOORS):
+            y_h = (k - (D.N_DOORS - 1) / 2) * D.DOOR_PITCH + D.DOOR_WIDTH / 2
+            post = sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h + D.POST_RADIUS, h / 2], q=_X_TO_Z)
+            root.add_cylinder_collision(pose=post, radius=D.POST_RADIUS, half_length=h / 2)
+            root.add_cylinder_visual(pose=post, radius=D.POST_RADIUS, half_length=h / 2, material=post_mat)
+        for k in range(D.N_DOORS):
+            y_h = (k - (D.N_DOORS - 1) / 2) * D.DOOR_PITCH + D.DOOR_WIDTH / 2
+            door = builder.create_link_builder(root)
+            door.set_name(f"door_{k}")
+            half = [D.DOOR_THICKNESS / 2, D.DOOR_WIDTH / 2 - 0.001, D.DOOR_HEIGHT / 2]
+            centre = sapien.Pose(p=[0.0, -D.DOOR_WIDTH / 2, D.DOOR_HEIGHT / 2])
+            door.add_box_collision(pose=centre, half_size=half)
+            door.add_box_visual(pose=centre, half_size=half, material=door_mat)
+            knob = sapien.Pose(p=[-D.DOOR_THICKNESS / 2 - 0.006, -0.85 * D.DOOR_WIDTH, 0.55 * D.DOOR_HEIGHT])
+            door.add_box_visual(pose=knob, half_size=[0.006, 0.006, 0.012], material=knob_mat)
+            door.set_joint_name(f"hinge_{k}")
+            door.set_joint_properties(
+                type="revolute",
+                limits=[[0.0, D.MAX_ANGLE]],
+                pose_in_parent=sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h, D.DOOR_GAP], q=_X_TO_Z),
+                pose_in_child=sapien.Pose(q=_X_TO_Z),
+                friction=0.05,
+                damping=0.5,
+            )
+        builder.initial_pose = sapien.Pose(p=[D.FRONT_X, 0.0, 0.0])
+        self.doors = builder.build(name="doors", fix_root_link=True)
+
+    def definition_sample(self, rng: np.random.Generator, options: dict):
+        return D.sample_episode(rng, options)
+
+    def _place_task_scene(self) -> None:
+        ep = self.episode
+        self.doors.set_root_pose(Pose.create_from_pq(torch.tensor([[ep.front_x, ep.center_y, 0.0]])))
+        self.doors.set_qpos(torch.zeros(1, D.N_DOORS))
+        self.doors.set_qvel(torch.zeros(1, D.N_DOORS))
+
+    def _apply_hidden(self) -> None:
+        limits = D.door_limits(self.episode)
+        for k, joint in enumerate(self.doors.active_joints):
+            for j in joint._objs:
+                j.limits = [limits[k].tolist()]
+
+    def door_angles(self) -> np.ndarray:
+        """(3,) hinge angles of the doors (radians, 0 = closed)."""
+        return _np(self.doors.get_qpos())[0]
+
+    def visible_state(self) -> np.ndarray:
+        ep = self.episode
+        return np.concatenate([self.door_angles(), [ep.front_x, ep.center_y]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": D.is_success(self.door_angles(), self.episode), "fail": False}
+
+    def expert_plan(self, order: np.ndarray) -> list:
+        """The definition's waypoint plan for this episode and search ``order``."""
+        return D.expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"unlocked": self.episode.unlocked}
