@@ -1,0 +1,77 @@
+"""The diffusion action head: DDPM training and DDIM sampling around a ConditionalUnet1D.
+
+Schedulers come from ``diffusers`` (``DDPMScheduler`` for the training noise, ``DDIMScheduler``
+for inference), with Diffusion Policy's settings: ``squaredcos_cap_v2`` betas, epsilon
+prediction, samples clipped to ``[-1, 1]`` (actions are normalized to that range). Both share
+the same beta schedule, so a network trained under DDPM noise is sampled by DDIM with fewer
+steps (``eta = 0``, deterministic given the initial noise).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from diffusers import DDIMScheduler, DDPMScheduler
+from torch import nn
+
+from camp.unet import ConditionalUnet1D
+
+
+class DiffusionHead(nn.Module):
+    """``eps_eta(a^k, c, k)`` with its noise schedules.
+
+    Parameters
+    ----------
+    action_dim, horizon
+        Shape of the action chunk ``(H, A)``.
+    cond_dim
+        Size of the conditioning vector.
+    down_dims, step_embed_dim, kernel_size, n_groups
+        U-Net size (see :class:`camp.unet.ConditionalUnet1D`).
+    num_train_timesteps, num_inference_steps
+        DDPM steps (training) and DDIM steps (inference).
+    """
+
+    def __init__(self, action_dim: int, horizon: int, cond_dim: int,
+                 down_dims: Sequence[int] = (256, 512, 1024), step_embed_dim: int = 128,
+                 kernel_size: int = 5, n_groups: int = 8, num_train_timesteps: int = 100,
+                 num_inference_steps: int = 16) -> None:
+        super().__init__()
+        self.action_dim, self.horizon = action_dim, horizon
+        self.unet = ConditionalUnet1D(action_dim, cond_dim, down_dims, step_embed_dim,
+                                      kernel_size, n_groups)
+        if horizon % self.unet.downsampling:
+            raise ValueError(f"horizon {horizon} must be divisible by {self.unet.downsampling} "
+                             f"(2 ** (len(down_dims) - 1)); change horizon or down_dims")
+        kw = dict(num_train_timesteps=num_train_timesteps, beta_schedule="squaredcos_cap_v2",
+                  clip_sample=True, prediction_type="epsilon")
+        self.train_scheduler = DDPMScheduler(**kw)
+        self.infer_scheduler = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **kw)
+        self.infer_scheduler.set_timesteps(num_inference_steps)
+        self.num_train_timesteps = num_train_timesteps
+
+    def loss(self, actions: torch.Tensor, cond: torch.Tensor | None,
+             generator: torch.Generator | None = None) -> torch.Tensor:
+        """Score-matching loss ``E ||eps(a^k, c, k) - eps||^2`` for a batch of chunks ``(B, H, A)``."""
+        b = actions.shape[0]
+        noise = torch.randn(actions.shape, generator=generator).to(actions.device)
+        k = torch.randint(0, self.num_train_timesteps, (b,), generator=generator).to(actions.device)
+        noisy = self.train_scheduler.add_noise(actions, noise, k)
+        pred = self.unet(noisy, k, cond)
+        return ((pred - noise) ** 2).mean()
+
+    @torch.no_grad()
+    def sample(self, cond: torch.Tensor | None, noise: torch.Tensor) -> torch.Tensor:
+        """DDIM sampling from ``noise (B, H, A)`` under ``cond (B, C)``; returns ``(B, H, A)``.
+
+        The FiLM parameters of all steps are computed once up front (see :mod:`camp.unet`).
+        """
+        sched = self.infer_scheduler
+        timesteps = sched.timesteps.to(noise.device)
+        films = self.unet.film_for_sampling(timesteps, cond)
+        x = noise
+        for i, t in enumerate(sched.timesteps):
+            eps = self.unet.forward_film(x, films[i])
+            x = sched.step(eps, t, x).prev_sample
+        return x
