@@ -24,6 +24,10 @@ __version__ = "0.1.0"
 #: Registered ids with their entry points and episode limits (steps of 0.1 s).
 _SPECS = {
     "MemoryT/PushT-v0": ("pusht_tasks.push_t:PushTEnv", 300),
+    "MemoryT/MultiGoals-v0": ("pusht_tasks.multi_goals:MultiGoalsEnv", 450),
+    "MemoryT/SwapDirect-v0": ("pusht_tasks.swap_direct:SwapDirectEnv", 500),
+    "MemoryT/SwapShuffle-v0": ("pusht_tasks.swap_shuffle:SwapShuffleEnv", 500),
+    "MemoryT/FindTrack-v0": ("pusht_tasks.find_track:FindTrackEnv", 500),
 }
 TASK_IDS: tuple[str, ...] = tuple(_SPECS)
 

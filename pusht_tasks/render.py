@@ -28,6 +28,7 @@ TOMATO = (255, 99, 71)
 DARK_ORCHID = (153, 50, 204)
 LEMON_CHIFFON = (255, 236, 139)
 TRACK_FLOOR = (235, 235, 235)
+WALL_GRAY = (140, 140, 140)
 
 
 def light_color(color: Sequence[int]) -> tuple[int, int, int]:
