@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import click
 
+from cli.bench import bench
 from cli.collect import collect
+from cli.eval import eval_cmd
 from cli.replay import replay
 
 
@@ -24,6 +26,8 @@ def tasks() -> None:
 
 
 cli.add_command(collect)
+cli.add_command(eval_cmd)
+cli.add_command(bench)
 cli.add_command(replay)
 
 if __name__ == "__main__":

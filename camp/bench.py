@@ -1,0 +1,251 @@
+"""The reproduction pipeline: demonstrations -> training -> evaluation -> table and plot.
+
+``run_bench`` works through a grid of (task, method, training seed) with one folder per step, so
+an interrupted run picks up where it stopped: a step whose output exists is not redone
+(demonstrations: the ``.json`` beside the ``.h5``; a model: its saved folder; an evaluation: its
+JSON). Methods are names in :data:`METHODS`, each a policy class and the hyperparameters that
+make it that variant, so ablations and data-scaling runs use the same machinery.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from camp.data import json_path_for, load_dataset
+from camp.evaluation import wilson_interval
+
+SUITES: dict[str, list[str]] = {
+    "memory-t": ["MemoryT/PushT-v0", "MemoryT/MultiGoals-v0", "MemoryT/SwapDirect-v0",
+                 "MemoryT/SwapShuffle-v0", "MemoryT/FindTrack-v0"],
+}
+
+#: The paper's success rates (%), 50 trials per task (Table 1 and the ablation table).
+PAPER_RESULTS: dict[str, dict[str, float]] = {
+    "MemoryT/PushT-v0": {"dp": 94.0, "camp": 98.0},
+    "MemoryT/MultiGoals-v0": {"dp": 56.0, "camp": 94.0, "camp-raw": 66.0, "camp-dft": 64.0,
+                              "camp-novq": 60.0, "camp-joint": 66.0, "camp-freeze": 80.0,
+                              "camp-finetune": 46.0},
+    "MemoryT/SwapDirect-v0": {"dp": 74.0, "camp": 94.0},
+    "MemoryT/SwapShuffle-v0": {"dp": 48.0, "camp": 92.0},
+    "MemoryT/FindTrack-v0": {"dp": 62.0, "camp": 90.0},
+}
+
+#: method name -> (estimator class name in camp, hyperparameters that define the variant)
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {
+    "camp": ("CAMP", {}),
+    "dp": ("DiffusionPolicy", {}),
+    "camp-raw": ("CAMP", {"recon_target": "raw"}),
+    "camp-dft": ("CAMP", {"recon_target": "dft"}),
+    "camp-novq": ("CAMP", {"vq": False}),
+    "camp-joint": ("CAMP", {"schedule": "joint"}),
+    "camp-freeze": ("CAMP", {"schedule": "freeze"}),
+    "camp-finetune": ("CAMP", {"schedule": "finetune"}),
+}
+
+
+@dataclass
+class BenchPreset:
+    """How much of everything one bench run spends."""
+
+    n_demos: int
+    eval_episodes: int
+    train_seeds: list[int]
+    policy_preset: str
+    workers: int = 1
+
+
+BENCH_PRESETS: dict[str, BenchPreset] = {
+    # minutes on 2 cores: the README's end-to-end run
+    "smoke": BenchPreset(n_demos=10, eval_episodes=5, train_seeds=[0], policy_preset="smoke"),
+    # the CPU reproduction: about an hour per model on state observations
+    "cpu": BenchPreset(n_demos=200, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="cpu",
+                       workers=2),
+    # the paper's scale (a GPU machine)
+    "paper": BenchPreset(n_demos=320, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="paper",
+                         workers=4),
+}
+
+DEMO_SEED = 0  # demonstrations use seeds DEMO_SEED, DEMO_SEED + 1, ...; evaluation starts at 10^6
+
+
+def make_estimator(method: str, preset: str, seed: int, **overrides: Any):
+    """The estimator of a bench method (``camp``, ``dp`` or an ablation name in :data:`METHODS`)."""
+    import camp
+
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
+    cls_name, params = METHODS[method]
+    cls = getattr(camp, cls_name)
+    return cls(preset=preset, seed=seed, **{**params, **overrides})
+
+
+@dataclass
+class BenchConfig:
+    suite: str
+    preset: str
+    out: Path
+    tasks: list[str] = field(default_factory=list)
+    methods: list[str] = field(default_factory=lambda: ["camp", "dp"])
+    n_demos: int | None = None
+    train_seeds: list[int] | None = None
+    eval_episodes: int | None = None
+    obs_mode: str = "state"
+    workers: int | None = None
+
+
+def _log(msg: str) -> None:
+    print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+
+def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
+    """Run (or resume) the whole pipeline; returns the summary that is also written as JSON."""
+    from camp.demos import collect_demonstrations
+    from camp.evaluation import evaluate_policy
+
+    if cfg.suite not in SUITES:
+        raise ValueError(f"unknown suite {cfg.suite!r}; choose from {sorted(SUITES)}")
+    if cfg.preset not in BENCH_PRESETS:
+        raise ValueError(f"unknown preset {cfg.preset!r}; choose from {sorted(BENCH_PRESETS)}")
+    p = BENCH_PRESETS[cfg.preset]
+    tasks = cfg.tasks or SUITES[cfg.suite]
+    n_demos = cfg.n_demos or p.n_demos
+    seeds = cfg.train_seeds if cfg.train_seeds is not None else p.train_seeds
+    episodes = cfg.eval_episodes or p.eval_episodes
+    workers = cfg.workers or p.workers
+    out = Path(cfg.out)
+    for sub in ("demos", "models", "evals"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+
+    for task in tasks:
+        tag = task.replace("/", "_")
+        demos = out / "demos" / f"{tag}__{cfg.obs_mode}__{n_demos}.h5"
+        if json_path_for(demos).exists():
+            _log(f"{task}: demonstrations exist ({demos})")
+        else:
+            _log(f"{task}: collecting {n_demos} demonstrations")
+            collect_demonstrations(task, n_demos, DEMO_SEED, demos, obs_mode=cfg.obs_mode,
+                                   progress=progress)
+        demo_seeds = [ep.seed for ep in load_dataset(demos)]
+        for method in cfg.methods:
+            for seed in seeds:
+                name = f"{tag}__{method}__{n_demos}__s{seed}"
+                model_dir = out / "models" / name
+                if (model_dir / "config.json").exists():
+                    _log(f"{name}: trained model exists")
+                else:
+                    _log(f"{name}: training ({cfg.preset})")
+                    est = make_estimator(method, p.policy_preset, seed, verbose=progress)
+                    est.fit(str(demos), run_dir=str(out / "runs" / name))
+                    est.save(str(model_dir))
+                eval_path = out / "evals" / f"{name}.json"
+                if eval_path.exists():
+                    _log(f"{name}: evaluation exists")
+                    continue
+                _log(f"{name}: evaluating on {episodes} episodes")
+                res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
+                                      obs_mode=cfg.obs_mode, exclude_seeds=demo_seeds,
+                                      workers=workers, progress=progress,
+                                      video_dir=out / "videos" / name, n_videos=2)
+                res.config["n_demos"] = n_demos
+                res.save(eval_path)
+                _log(f"{name}: success {100 * res.success_rate:.0f}%")
+    summary = summarize(out, tasks, cfg.methods, seeds, n_demos, cfg)
+    return summary
+
+
+def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int], n_demos: int,
+              cfg: BenchConfig | None = None) -> dict:
+    """Aggregate the evaluation JSONs into the summary JSON, a markdown table and a bar plot."""
+    summary: dict[str, Any] = {"tasks": {}}
+    for task in tasks:
+        tag = task.replace("/", "_")
+        row = {}
+        for method in methods:
+            rates, n_succ, n_eps = [], 0, 0
+            done_seeds = []
+            for seed in seeds:
+                path = out / "evals" / f"{tag}__{method}__{n_demos}__s{seed}.json"
+                if not path.exists():
+                    continue
+                r = json.loads(path.read_text())
+                rates.append(r["success_rate"])
+                n_succ += r["n_success"]
+                n_eps += r["n_episodes"]
+                done_seeds.append(seed)
+            if not rates:
+                continue
+            row[method] = {"success_rate": float(np.mean(rates)),
+                           "ci95": list(wilson_interval(n_succ, n_eps)),
+                           "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
+                           "eval_episodes_per_seed": n_eps // len(rates),
+                           "paper": PAPER_RESULTS.get(task, {}).get(method)}
+        summary["tasks"][task] = row
+    if cfg is not None:
+        args = f"--suite {cfg.suite} --preset {cfg.preset} --out {cfg.out}"
+        if cfg.n_demos:
+            args += f" --demos {cfg.n_demos}"
+        if cfg.methods != ["camp", "dp"]:
+            args += " " + " ".join(f"--method {m}" for m in cfg.methods)
+        summary["command"] = f"camp-cli bench {args}"
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(markdown_table(summary, methods))
+    try:
+        plot_summary(summary, methods, out / "summary.png")
+    except Exception as e:  # a plot must never lose the numbers
+        _log(f"plot failed: {e}")
+    return summary
+
+
+def markdown_table(summary: dict, methods: list[str]) -> str:
+    """Success rates (ours, with the 95% interval, beside the paper's) as a markdown table."""
+    head = "| task | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |"
+    sep = "|---|" + "---|---|" * len(methods)
+    lines = [head, sep]
+    for task, row in summary["tasks"].items():
+        cells = []
+        for m in methods:
+            r = row.get(m)
+            if r is None:
+                cells += ["-", "-"]
+                continue
+            lo, hi = r["ci95"]
+            cells.append(f"{100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]")
+            cells.append("-" if r["paper"] is None else f"{r['paper']:.0f}")
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
+    """Grouped bars per task: our success rate per method (with its interval), paper as markers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(summary["tasks"])
+    x = np.arange(len(tasks))
+    width = 0.8 / max(len(methods), 1)
+    fig, ax = plt.subplots(figsize=(1.8 * len(tasks) + 2, 3.6))
+    for i, m in enumerate(methods):
+        rates = [summary["tasks"][t].get(m, {}).get("success_rate", np.nan) * 100 for t in tasks]
+        cis = [summary["tasks"][t].get(m, {}).get("ci95", [np.nan, np.nan]) for t in tasks]
+        err = np.array([[r - 100 * c[0], 100 * c[1] - r] for r, c in zip(rates, cis)]).T
+        pos = x + (i - (len(methods) - 1) / 2) * width
+        ax.bar(pos, rates, width, yerr=err, capsize=3, label=f"{m} (ours)")
+        paper = [PAPER_RESULTS.get(t, {}).get(m, np.nan) for t in tasks]
+        ax.scatter(pos, paper, marker="_", s=300, color="k", zorder=3,
+                   label="paper" if i == 0 else None)
+    ax.set_xticks(x, [t.split("/")[-1].replace("-v0", "") for t in tasks])
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.legend(fontsize=8, ncols=len(methods) + 1, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

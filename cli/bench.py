@@ -1,0 +1,37 @@
+"""``camp-cli bench``: the reproduction pipeline (demos -> train -> eval -> table), resumable."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command()
+@click.option("--suite", default="memory-t", show_default=True, help="Benchmark suite.")
+@click.option("--preset", default="cpu", show_default=True, help="smoke, cpu or paper.")
+@click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder.")
+@click.option("--task", "tasks", multiple=True, help="Only these tasks (repeatable).")
+@click.option("--method", "methods", multiple=True,
+              help="Methods (repeatable): camp, dp, camp-raw, camp-dft, camp-novq, camp-joint, "
+                   "camp-freeze, camp-finetune. Default: camp and dp.")
+@click.option("--demos", "n_demos", type=click.IntRange(min=1), default=None,
+              help="Demonstrations per task (default: the preset's).")
+@click.option("--train-seed", "train_seeds", type=int, multiple=True,
+              help="Training seeds (repeatable; default: the preset's).")
+@click.option("--episodes", "eval_episodes", type=click.IntRange(min=1), default=None,
+              help="Evaluation episodes per model (default: the preset's).")
+@click.option("--workers", type=click.IntRange(min=1), default=None, help="Rollout processes.")
+@click.option("--quiet", is_flag=True)
+def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
+          train_seeds: tuple, eval_episodes: int | None, workers: int | None, quiet: bool) -> None:
+    """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
+    from camp.bench import BenchConfig, run_bench
+
+    cfg = BenchConfig(suite=suite, preset=preset, out=out, tasks=list(tasks),
+                      methods=list(methods) or ["camp", "dp"], n_demos=n_demos,
+                      train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
+                      workers=workers)
+    try:
+        run_bench(cfg, progress=not quiet)
+    except ValueError as e:
+        raise click.ClickException(str(e)) from e
+    click.echo((click.open_file(f"{out}/summary.md").read()))

@@ -1,0 +1,27 @@
+"""Evaluation helpers that need no trained policy: the confidence interval and seed hygiene."""
+
+from __future__ import annotations
+
+import pytest
+
+from camp.evaluation import EVAL_SEED_OFFSET, evaluate_policy, wilson_interval
+
+
+def test_wilson_interval_known_values():
+    lo, hi = wilson_interval(45, 50)
+    assert lo == pytest.approx(0.7864, abs=1e-3) and hi == pytest.approx(0.9565, abs=1e-3)
+    lo, hi = wilson_interval(0, 50)
+    assert lo == 0.0 and 0.05 < hi < 0.08  # never the degenerate [0, 0] of the normal interval
+    lo, hi = wilson_interval(50, 50)
+    assert hi == pytest.approx(1.0) and 0.92 < lo < 0.95
+
+
+def test_evaluation_refuses_demonstration_seeds():
+    with pytest.raises(ValueError, match="demonstration seeds"):
+        evaluate_policy(object(), "MemoryT/PushT-v0", episodes=3, seed=0,
+                        exclude_seeds=[EVAL_SEED_OFFSET + 1])
+
+
+def test_evaluation_refuses_non_policies():
+    with pytest.raises(TypeError, match="reset"):
+        evaluate_policy(object(), "MemoryT/PushT-v0", episodes=1, seed=0)
