@@ -19,12 +19,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from maniskill_tasks import open_door  # noqa: F401  (registers the task)
+from maniskill_tasks import block_swap, find_soda, open_door  # noqa: F401  (register the tasks)
 from maniskill_tasks.adapter import ManiSkillAdapter
 from maniskill_tasks.experts import WaypointExpert
 
 TASK_IDS: tuple[str, ...] = (
+    "MemoryManip/FindSoda-v0",
     "MemoryManip/OpenDoor-v0",
+    "MemoryManip/BlockSwap-v0",
 )
 
 

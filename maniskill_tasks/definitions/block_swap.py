@@ -1,0 +1,125 @@
+"""Block-Swap, simulator-free: layout, randomization, hidden variable, success and expert plan.
+
+A red and a blue cube sit on two identical slot markers, A and B; a third, differently coloured
+marker between them is the buffer. The robot must swap the cubes through the buffer: the cube
+on A goes to the buffer, the cube on B goes to A, then the cube in the buffer goes to B. Which
+colour starts on A is random per episode, so the final picture of one episode is the first
+picture of another.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+
+CUBE_HALF = 0.02
+MARKER_HALF = 0.035  # half side of the square slot markers
+ROW_X = 0.02  # nominal world x of the row of slots
+SLOT_Y = (-0.13, 0.13)  # nominal world y of slots A and B
+BUFFER_Y = 0.0
+JITTER = 0.015  # half-range of each slot's uniform xy jitter
+PLACE_TOL = 0.025  # success: a cube's centre within this xy distance of its target slot
+RELEASED_WIDTH = 0.05  # success also needs the gripper opened at least this wide (the cube let go)
+MAX_EPISODE_STEPS = 300
+HOME_FINGER_QPOS = 0.04
+HOME_POS = np.array([0.615, 0.0, 0.17])
+HOME_EULER = DOWN.copy()
+CARRY_Z = 0.12  # TCP height while carrying a cube (world)
+GRASP_Z = CUBE_HALF  # TCP height when grasping a cube on the table
+
+
+@dataclass(frozen=True)
+class BlockSwapEpisode:
+    """One episode's layout and hidden variable.
+
+    Attributes
+    ----------
+    slots : (3, 2) world xy of slot A, slot B and the buffer (visible markers).
+    red_on_a : 1 if the red cube starts on slot A (blue on B), 0 for the opposite (hidden).
+    """
+
+    slots: tuple
+    red_on_a: int
+
+    def slot_xy(self, i: int) -> np.ndarray:
+        """World xy of slot ``i`` (0 = A, 1 = B, 2 = buffer)."""
+        return np.asarray(self.slots[i], dtype=np.float64)
+
+    def start_slot(self, cube: str) -> int:
+        """The slot (0 = A, 1 = B) where ``cube`` ("red" or "blue") starts."""
+        on_a = "red" if self.red_on_a else "blue"
+        return 0 if cube == on_a else 1
+
+    def to_vector(self) -> np.ndarray:
+        """Flat float vector for the simulator's saved state."""
+        return np.concatenate([np.asarray(self.slots, dtype=np.float64).reshape(-1), [float(self.red_on_a)]])
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> "BlockSwapEpisode":
+        """Inverse of :meth:`to_vector`."""
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        return cls(tuple(map(tuple, v[:6].reshape(3, 2))), int(round(v[6])))
+
+
+def sample_episode(rng: np.random.Generator, options: dict | None = None) -> BlockSwapEpisode:
+    """Draw the slot positions and the initial assignment.
+
+    ``options["red_on_a"]`` fixes the hidden variable; ``options["slots"]`` ((3, 2) world xy) fixes
+    the layout (the aliasing test uses both to build two episodes on the same table).
+    """
+    options = options or {}
+    nominal = np.array([[ROW_X, SLOT_Y[0]], [ROW_X, SLOT_Y[1]], [ROW_X, BUFFER_Y]])
+    slots = nominal + rng.uniform(-JITTER, JITTER, size=(3, 2))
+    red_on_a = int(rng.integers(2))
+    if options.get("slots") is not None:
+        slots = np.asarray(options["slots"], dtype=np.float64).reshape(3, 2)
+    if options.get("red_on_a") is not None:
+        red_on_a = int(bool(options["red_on_a"]))
+    return BlockSwapEpisode(tuple(map(tuple, slots)), red_on_a)
+
+
+def target_slot(ep: BlockSwapEpisode, cube: str) -> int:
+    """The slot ``cube`` must end on: the other cube's starting slot."""
+    return 1 - ep.start_slot(cube)
+
+
+def is_success(red_pos: np.ndarray, blue_pos: np.ndarray, gripper_width: float, ep: BlockSwapEpisode) -> bool:
+    """Both cubes rest on the other's starting slot (xy within :data:`PLACE_TOL`) and are let go."""
+    ok = True
+    for cube, p in (("red", red_pos), ("blue", blue_pos)):
+        p = np.asarray(p)
+        ok &= np.linalg.norm(p[:2] - ep.slot_xy(target_slot(ep, cube))) < PLACE_TOL
+        ok &= p[2] < CUBE_HALF + 0.01
+    return bool(ok and gripper_width >= RELEASED_WIDTH)
+
+
+def is_failure(red_pos: np.ndarray, blue_pos: np.ndarray) -> bool:
+    """A cube fell off the table."""
+    return bool(min(np.asarray(red_pos)[2], np.asarray(blue_pos)[2]) < -0.02)
+
+
+def _pick_place(src: np.ndarray, dst: np.ndarray, what: str) -> list[Waypoint]:
+    e, o, c = DOWN, GRIPPER_OPEN, GRIPPER_CLOSED
+    s_hi, s_lo = world_to_base([*src, CARRY_Z]), world_to_base([*src, GRASP_Z])
+    d_hi, d_lo = world_to_base([*dst, CARRY_Z]), world_to_base([*dst, GRASP_Z + 0.003])
+    return [
+        Waypoint(s_hi, e, o, tol=0.012, label=f"above {what}"),
+        Waypoint(s_lo, e, o, speed=0.012, tol=0.006, label=f"reach {what}"),
+        Waypoint(s_lo, e, c, speed=0.012, tol=0.006, hold=6, label=f"grasp {what}"),
+        Waypoint(s_hi, e, c, speed=0.015, tol=0.012, label=f"lift {what}"),
+        Waypoint(d_hi, e, c, tol=0.01, label=f"carry {what}"),
+        Waypoint(d_lo, e, c, speed=0.012, tol=0.006, label=f"lower {what}"),
+        Waypoint(d_lo, e, o, tol=0.006, hold=4, label=f"release {what}"),
+        Waypoint(d_hi, e, o, speed=0.015, tol=0.012, label=f"clear {what}"),
+    ]
+
+
+def expert_plan(ep: BlockSwapEpisode, order: np.ndarray | None = None) -> list[Waypoint]:
+    """Waypoints (base frame): A -> buffer, B -> A, buffer -> B, then home. ``order`` is unused."""
+    a, b, buf = ep.slot_xy(0), ep.slot_xy(1), ep.slot_xy(2)
+    plan = _pick_place(a, buf, "cube on A") + _pick_place(b, a, "cube on B") + _pick_place(buf, b, "cube in buffer")
+    plan.append(Waypoint(HOME_POS, HOME_EULER, GRIPPER_OPEN, tol=0.015, label="home"))
+    return plan

@@ -1,0 +1,159 @@
+"""Find-Soda, simulator-free: layout, randomization, hidden variable, success and expert plan.
+
+A cabinet with three identical closed drawers stands in front of the robot; a soda can lies in
+one of them. The expert opens the drawers one at a time in a random order by hooking its closed
+fingers behind a drawer's handle bar and pulling; when the drawer is empty it pushes it shut
+again, lifts the hand and returns home; it stops as soon as an opened drawer shows the soda.
+Success is the soda's drawer being open (the soda visible); the soda need not be taken out.
+Re-opening a drawer that was already found empty is the task's failure mode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+
+N_DRAWERS = 3
+PITCH = 0.14  # drawer centre-to-centre distance along y
+DRAWER_WIDTH = 0.12  # outer width of a drawer (y)
+DRAWER_DEPTH = 0.14  # x
+WALL = 0.006  # drawer wall thickness
+FLOOR_Z = (0.012, 0.018)  # z range of a drawer's floor
+CABINET_TOP_Z = (0.112, 0.122)  # the cabinet's top plate: drawer contents are invisible when closed
+FRONT_TOP = CABINET_TOP_Z[1]  # the front panel covers the slit under the top plate
+FRONT_THICKNESS = 0.012
+HANDLE_Z = 0.095  # centre height of the handle bar
+HANDLE_STANDOFF = 0.058  # handle bar centre in front of the front panel's back face
+HANDLE_HALF = (0.006, 0.05, 0.006)  # half sizes of the bar (x, y, z)
+HANDLE_POST_Y = 0.045  # the bar's two posts sit at +-this y from the drawer centre
+TRAVEL = 0.10  # a drawer opens up to this far (metres, towards the robot)
+OPEN_OPENING = 0.07  # success / "opened": a drawer pulled out at least this far
+CLOSED_OPENING = 0.015  # "closed again": a drawer pushed back to within this
+VISIBLE_OPENING = 0.05  # the soda can be seen once its drawer is out this far
+SODA_RADIUS = 0.022
+SODA_HALF_HEIGHT = 0.035
+SODA_X_IN_DRAWER = 0.045  # soda's x behind the front panel's back face when placed
+FRONT_X = 0.08  # nominal world x of the cabinet front (the drawers' back face of the front panel)
+JITTER = 0.02
+MAX_EPISODE_STEPS = 350
+
+HOME_FINGER_QPOS = 0.0  # the gripper stays closed: the closed fingers are the hook
+HOME_POS = np.array([0.615, 0.0, 0.17])
+HOME_EULER = DOWN.copy()
+HOOK_TCP_Z = 0.092  # fingertips just below the bar; the hand stays above the cabinet top
+FINGER_HALF = 0.011  # half thickness of the closed fingers along x (yaw 0)
+
+
+@dataclass(frozen=True)
+class FindSodaEpisode:
+    """One episode's layout and hidden variable.
+
+    Attributes
+    ----------
+    front_x, center_y : world position of the cabinet front (visible).
+    soda : index (0, 1, 2 from -y to +y) of the drawer that holds the soda can (hidden).
+    """
+
+    front_x: float
+    center_y: float
+    soda: int
+
+    def to_vector(self) -> np.ndarray:
+        """Flat float vector for the simulator's saved state."""
+        return np.array([self.front_x, self.center_y, float(self.soda)])
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> "FindSodaEpisode":
+        """Inverse of :meth:`to_vector`."""
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        return cls(float(v[0]), float(v[1]), int(round(v[2])))
+
+
+def sample_episode(rng: np.random.Generator, options: dict | None = None) -> FindSodaEpisode:
+    """Draw a layout and the soda's drawer; ``options["soda"]`` fixes the hidden variable."""
+    options = options or {}
+    front_x = FRONT_X + rng.uniform(-JITTER, JITTER)
+    center_y = rng.uniform(-JITTER, JITTER)
+    soda = int(rng.integers(N_DRAWERS))
+    if options.get("soda") is not None:
+        soda = int(options["soda"])
+        if not 0 <= soda < N_DRAWERS:
+            raise ValueError(f"options['soda'] must be in 0..{N_DRAWERS - 1}, got {soda}")
+    return FindSodaEpisode(front_x, center_y, soda)
+
+
+def drawer_y(ep: FindSodaEpisode, k: int) -> float:
+    """World y of drawer ``k``'s centre."""
+    return ep.center_y + (k - (N_DRAWERS - 1) / 2) * PITCH
+
+
+def soda_position(ep: FindSodaEpisode) -> np.ndarray:
+    """World position of the soda can's centre at reset (its drawer closed)."""
+    return np.array([ep.front_x + SODA_X_IN_DRAWER, drawer_y(ep, ep.soda), FLOOR_Z[1] + SODA_HALF_HEIGHT + 0.001])
+
+
+# ----------------------------------------------------------------------------- task progress
+#: drawer status values kept in the task progress
+UNTOUCHED, OPENED, CLOSED_AGAIN = 0, 1, 2
+
+
+def update_status(status: np.ndarray, openings: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Advance every drawer's status from its opening; also return whether an emptied drawer was re-opened."""
+    status = np.asarray(status, dtype=np.int64).copy()
+    reopened = False
+    for k, o in enumerate(np.asarray(openings)):
+        if status[k] == UNTOUCHED and o >= OPEN_OPENING:
+            status[k] = OPENED
+        elif status[k] == OPENED and o <= CLOSED_OPENING:
+            status[k] = CLOSED_AGAIN
+        elif status[k] == CLOSED_AGAIN and o >= OPEN_OPENING:
+            reopened = True
+    return status, reopened
+
+
+def soda_visible(soda_pos: np.ndarray, ep: FindSodaEpisode) -> bool:
+    """A camera can see the soda once its centre is out of the cabinet (in front of its front plane)."""
+    return bool(np.asarray(soda_pos)[0] < ep.front_x)
+
+
+def is_success(openings: np.ndarray, ep: FindSodaEpisode) -> bool:
+    """The soda's drawer is open by at least :data:`OPEN_OPENING`."""
+    return bool(np.asarray(openings)[ep.soda] >= OPEN_OPENING)
+
+
+def expert_plan(ep: FindSodaEpisode, order: np.ndarray) -> list[Waypoint]:
+    """Waypoints (base frame) that open the drawers in ``order`` until the soda shows up.
+
+    Each empty drawer is pushed shut again before the hand lifts out of the handle and returns
+    home, so the scene after a miss looks like the scene at the start.
+    """
+    plan: list[Waypoint] = []
+    e, g = DOWN, GRIPPER_CLOSED
+    # middle of the gap between the bar's inner face and the front panel
+    hook_x = ep.front_x - (FRONT_THICKNESS + HANDLE_STANDOFF - HANDLE_HALF[0]) / 2
+    # fingers' back face against the bar's inner face once the drawer is fully out (+5 mm push)
+    pulled_x = ep.front_x - HANDLE_STANDOFF + HANDLE_HALF[0] + FINGER_HALF - TRAVEL - 0.005
+    # fingers' front face against the front panel once the drawer is shut (+3 mm push)
+    shut_x = ep.front_x - FRONT_THICKNESS - FINGER_HALF + 0.003
+    for k in order:
+        k = int(k)
+        y = drawer_y(ep, k)
+        hook = world_to_base([hook_x, y, HOOK_TCP_Z])
+        plan += [
+            Waypoint(hook + [0, 0, 0.06], e, g, tol=0.012, label=f"above drawer {k}"),
+            Waypoint(hook, e, g, speed=0.01, tol=0.008, label=f"hook drawer {k}"),
+            Waypoint(world_to_base([pulled_x, y, HOOK_TCP_Z]), e, g, speed=0.008, tol=0.008, max_steps=30,
+                     label=f"pull drawer {k}"),
+        ]
+        if k == ep.soda:
+            break
+        plan += [
+            Waypoint(world_to_base([shut_x, y, HOOK_TCP_Z]), e, g, speed=0.008, tol=0.006, max_steps=30,
+                     label=f"push drawer {k} shut"),
+            Waypoint(world_to_base([shut_x - 0.008, y, HOOK_TCP_Z + 0.07]), e, g, speed=0.015, label="lift"),
+            Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home"),
+        ]
+    return plan
