@@ -67,3 +67,37 @@ def cue_success_rate(policy, n_episodes: int = 20, length: int = 16, answer_step
         xs = [float(np.asarray(policy.act({"state": obs[t]}))[0]) for t in range(length)]
         wins += int(np.sign(np.mean(xs[-answer_steps:])) == cue)
     return wins / n_episodes
+
+
+def cue_image_episode(cue: int, length: int = 12, size: int = 96, wrist: bool = False,
+                      rng: np.random.Generator | None = None) -> Episode:
+    """The cue task seen through cameras: the cue is a bright square on the left (``-1``) or
+    right (``+1``) of the third-person image at ``t = 0`` only; later frames are blank.
+
+    Parts: ``pixels`` + ``agent_pos`` (``[phase, 0]``), or with ``wrist=True`` the Franka layout
+    ``third_rgb`` + ``wrist_rgb`` + ``proprio`` (the wrist view shows the cue *at every step*, so
+    a memory that wrongly looked at the wrist camera would be told the cue, see the tests).
+    """
+    ep = cue_episode(cue, length, rng=rng)
+    state = ep.obs["state"]
+    frames = np.zeros((length + 1, size, size, 3), np.uint8)
+    half = size // 2
+    cols = slice(2, half - 2) if cue < 0 else slice(half + 2, size - 2)
+    frames[0, half - 6: half + 6, cols] = 255
+    pos = np.stack([state[:, 1], np.zeros(length + 1, np.float32)], axis=1)
+    if wrist:
+        wrist_frames = np.repeat(frames[:1], length + 1, axis=0)
+        proprio = np.concatenate([pos, np.zeros((length + 1, 5), np.float32)], axis=1)
+        obs = {"third_rgb": frames, "wrist_rgb": wrist_frames, "proprio": proprio}
+    else:
+        obs = {"pixels": frames, "agent_pos": pos}
+    return Episode(obs=obs, actions=ep.actions, success=True, info={"cue": int(cue)})
+
+
+def cue_image_dataset(n_episodes: int = 8, length: int = 12, size: int = 96, wrist: bool = False,
+                      seed: int = 0) -> Dataset:
+    """Balanced image demonstrations of the cue task (see :func:`cue_image_episode`)."""
+    rng = np.random.default_rng(seed)
+    cues = np.array([1, -1] * ((n_episodes + 1) // 2))[:n_episodes]
+    eps = [cue_image_episode(int(c), length, size, wrist, rng) for c in cues]
+    return Dataset(eps, env_id="Synthetic/CueImage-v0", env_kwargs={"length": length})

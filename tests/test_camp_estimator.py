@@ -1,0 +1,260 @@
+"""The estimator contract: params, fit/predict, streaming == training, resets, save/load, errors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import camp
+from camp import CAMP, DiffusionPolicy, NotFittedError
+from camp.data import DatasetWriter
+from camp.synthetic import cue_dataset, cue_observations
+
+FAST = dict(preset="smoke", verbose=False, pretrain_steps=30, warmup_steps=20, finetune_steps=20)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return cue_dataset(12, 16, seed=0)
+
+
+@pytest.fixture(scope="module")
+def fitted(data):
+    torch.set_num_threads(1)
+    return CAMP(seed=0, **FAST).fit(data)
+
+
+def test_params_protocol():
+    est = CAMP(preset="smoke", seed=3, recon_target="dft", vq=False)
+    p = est.get_params()
+    assert p["seed"] == 3 and p["recon_target"] == "dft" and p["vq"] is False
+    assert p["hidden_dim"] is None  # None = the preset's value
+    clone = CAMP(**p)
+    assert clone.get_params() == p
+    assert est.set_params(seed=5) is est and est.seed == 5
+    with pytest.raises(ValueError, match="no parameter"):
+        est.set_params(hiden_dim=3)
+    assert set(DiffusionPolicy().get_params()) == set(p)
+    assert not hasattr(est, "model_")  # __init__ does no work
+
+
+def test_bad_hyperparameters_fail_in_fit(data):
+    with pytest.raises(ValueError, match="schedule"):
+        CAMP(schedule="sometimes", **FAST).fit(data)
+    with pytest.raises(ValueError, match="recon_target"):
+        CAMP(recon_target="wavelet", **FAST).fit(data)
+    with pytest.raises(ValueError, match="preset"):
+        CAMP(preset="huge").fit(data)
+
+
+def test_predict_before_fit():
+    with pytest.raises(NotFittedError, match="fit"):
+        CAMP().predict({"state": np.zeros(2)})
+    assert issubclass(NotFittedError, ValueError) and issubclass(NotFittedError, AttributeError)
+    with pytest.raises(NotFittedError):
+        CAMP().as_policy()
+
+
+def test_wrong_observation_shape(fitted):
+    with pytest.raises(ValueError, match=r"expected \(2,\)"):
+        fitted.predict({"state": np.zeros(3)})
+    with pytest.raises(ValueError, match="lacks parts"):
+        fitted.predict({"pixels": np.zeros((4, 4, 3), np.uint8)})
+
+
+def test_fitted_attributes(fitted):
+    assert fitted.spec_["target_dims"] == [0]  # only x varies; the memory ignores the constant dim
+    assert fitted.spec_["window"] == 16
+    assert fitted.config_["schedule"] == "staged"
+    stages = {r["stage"] for r in fitted.history_["metrics"]}
+    assert {"pretrain", "train", "summary"} <= stages
+    summ = fitted.history_["summary"]
+    assert "rec_loss_before_finetune" in summ and "rec_loss_after_training" in summ
+
+
+def test_actions_are_raw_and_batched_predict_works(fitted, data):
+    a, state = fitted.predict({"state": data[0].obs["state"][0]})
+    assert a.shape == (2,) and a.dtype == np.float32
+    obs = np.stack([cue_observations(1)[0], cue_observations(-1)[0], cue_observations(1)[0]])
+    acts, state = fitted.predict({"state": obs})
+    assert acts.shape == (3, 2)
+    assert state["h"].shape[0] == 3
+    # array observation for a single-part policy
+    a2, _ = fitted.predict(cue_observations(1)[0])
+    np.testing.assert_allclose(a2, acts[0], atol=1e-5)
+
+
+def _rollout(est, obs_seq, rows=None, deterministic=True):
+    state, out, hs = None, [], []
+    for t in range(len(obs_seq)):
+        a, state = est.predict({"state": obs_seq[t]}, state, deterministic=deterministic)
+        out.append(a)
+        hs.append(state["h"].copy())
+    return np.stack(out), hs
+
+
+def test_streaming_equals_training_forward(fitted):
+    obs = cue_observations(1)[:16]
+    actions, hs = _rollout(fitted, obs)
+    net, norm = fitted.model_, fitted.normalizer_
+    with torch.no_grad():
+        low = torch.as_tensor(norm.normalize("state", obs))
+        enc = net.encode(low, {})
+        x = net.memory_input(enc, torch.as_tensor(norm.normalize("action", actions)))
+        full = net.memory(x[None])[0]  # (T, d_h), the training path
+        _, _, codes_full = net.memory_code(full)
+        h_stream = torch.as_tensor(np.stack([h[0, -1] for h in hs]))  # top layer per step
+        _, _, codes_stream = net.memory_code(h_stream)
+    torch.testing.assert_close(h_stream, full, atol=1e-5, rtol=1e-4)
+    assert torch.equal(codes_stream, codes_full)
+
+
+def test_rows_do_not_leak_and_episode_start_resets(fitted):
+    pos, neg = cue_observations(1)[:16], cue_observations(-1)[:16]
+    a_pos, _ = _rollout(fitted, pos)
+    a_neg, _ = _rollout(fitted, neg)
+    state, both = None, []
+    for t in range(16):
+        a, state = fitted.predict({"state": np.stack([pos[t], neg[t]])}, state)
+        both.append(a)
+    both = np.stack(both)
+    np.testing.assert_allclose(both[:, 0], a_pos, atol=1e-5)
+    np.testing.assert_allclose(both[:, 1], a_neg, atol=1e-5)
+    # restart row 0 with the negative episode mid-way; row 1 carries on undisturbed
+    state, out = None, []
+    for t in range(16):
+        o = np.stack([pos[t], neg[t]])
+        a, state = fitted.predict({"state": o}, state)
+    restarted = []
+    for t in range(16):
+        start = np.array([t == 0, False])
+        o = np.stack([neg[t], neg[t]])
+        a, state = fitted.predict({"state": o}, state, episode_start=start)
+        restarted.append(a[0])
+    np.testing.assert_allclose(np.stack(restarted), a_neg, atol=1e-5)
+    # the stateful wrapper: reset() means a fresh episode
+    pol = fitted.as_policy()
+    first = np.stack([pol.act({"state": o}) for o in pos])
+    pol.reset()
+    second = np.stack([pol.act({"state": o}) for o in pos])
+    np.testing.assert_array_equal(first, second)
+    np.testing.assert_allclose(first, a_pos, atol=1e-6)
+
+
+def test_stochastic_predict_differs(fitted):
+    obs = cue_observations(1)[0]
+    a1, _ = fitted.predict({"state": obs}, deterministic=False)
+    a2, _ = fitted.predict({"state": obs}, deterministic=False)
+    assert not np.array_equal(a1, a2)
+
+
+def test_save_load_round_trip(fitted, tmp_path):
+    path = fitted.save(tmp_path / "model")
+    for name in ("config.json", "model.safetensors", "model_raw.safetensors", "normalizer.json",
+                 "meta.json"):
+        assert (path / name).exists()
+    meta = json.loads((path / "meta.json").read_text())
+    assert meta["format_version"] == camp.estimator.FORMAT_VERSION
+    assert meta["camp"] == camp.__version__
+    loaded = CAMP.load(path)
+    assert type(loaded) is CAMP and loaded.get_params() == fitted.get_params()
+    obs = cue_observations(-1)[:16]
+    np.testing.assert_array_equal(_rollout(loaded, obs)[0], _rollout(fitted, obs)[0])
+    # a checkpoint of another format version is refused, naming both versions
+    meta["format_version"] = 99
+    (path / "meta.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="format version 99.*version 1"):
+        CAMP.load(path)
+    with pytest.raises(FileNotFoundError, match="not a saved policy"):
+        CAMP.load(tmp_path / "nothing")
+
+
+def test_dp_round_trip_and_fit_from_file(data, tmp_path):
+    h5 = tmp_path / "cue.h5"
+    with DatasetWriter(h5, "Synthetic/Cue-v0", max_episode_steps=16) as w:
+        for i, ep in enumerate(data.episodes):
+            w.add_episode({"state": ep.obs["state"]}, ep.actions, seed=i,
+                          success=np.ones(len(ep.actions), bool))
+    dp = DiffusionPolicy(seed=1, **FAST).fit(str(h5), run_dir=tmp_path / "run")
+    assert dp.spec_["env_id"] == "Synthetic/Cue-v0"
+    assert dp.model_.memory is None and dp.config_["n_obs_steps"] == 2
+    loaded = camp.estimator.load(tmp_path / "run" / "checkpoint")
+    assert type(loaded) is DiffusionPolicy
+    obs = cue_observations(1)[:16]
+    np.testing.assert_array_equal(_dp_rollout(loaded, obs), _dp_rollout(dp, obs))
+
+
+def _dp_rollout(est, obs):
+    pol = est.as_policy()
+    return np.stack([pol.act({"state": o}) for o in obs])
+
+
+def test_run_folder_metrics(data, tmp_path):
+    est = CAMP(seed=0, **{**FAST, "log_every": 5}).fit(data, run_dir=tmp_path / "run")
+    lines = [json.loads(s) for s in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    keys = set().union(*lines)
+    for k in ("pretrain/loss_rec", "pretrain/loss_cons", "train/loss_dp", "train/loss_vq",
+              "train/perplexity", "train/codebook_usage", "summary/rec_loss_before_finetune",
+              "summary/rec_loss_after_training"):
+        assert k in keys, k
+    cfg = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert cfg["config"]["hidden_dim"] == 32 and cfg["method"] == "camp"
+    assert (tmp_path / "run" / "checkpoint" / "model.safetensors").exists()
+    assert est.run_dir_ == tmp_path / "run"
+    # the memory learns: reconstruction falls during pretraining
+    rec = [r["pretrain/loss_rec"] for r in lines if "pretrain/loss_rec" in r]
+    assert rec[-1] < rec[0]
+
+
+def test_same_seed_same_model_other_seed_other_model(data):
+    a = CAMP(seed=0, **FAST).fit(data)
+    b = CAMP(seed=0, **FAST).fit(data)
+    c = CAMP(seed=1, **FAST).fit(data)
+    for k, v in a.model_.state_dict().items():
+        assert torch.equal(v, b.model_.state_dict()[k]), k
+    assert any(not torch.equal(v, c.model_.state_dict()[k])
+               for k, v in a.model_.state_dict().items() if v.is_floating_point())
+
+
+def _lstm(state):
+    return {k: v.clone() for k, v in state.items() if k.startswith("memory.lstm.")}
+
+
+@pytest.mark.parametrize("schedule", ["staged", "joint", "freeze", "finetune"])
+def test_schedules(data, schedule):
+    est = CAMP(seed=0, schedule=schedule, **FAST)
+    est.fit(data)
+    stages = [r["stage"] for r in est.history_["metrics"]]
+    assert ("pretrain" in stages) == (schedule != "joint")
+    frozen = [r["train/frozen"] for r in est.history_["metrics"] if "train/frozen" in r]
+    if schedule == "freeze":
+        assert all(f == 1.0 for f in frozen)
+    elif schedule in ("joint", "finetune"):
+        assert all(f == 0.0 for f in frozen)
+    else:
+        assert frozen[0] == 1.0 and frozen[-1] == 0.0
+
+
+def test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it(data):
+    """Pretraining is deterministic for a seed, so the pretrained LSTM of two fits is the same;
+    `freeze` must end with exactly that LSTM and `staged` must move it."""
+    short = {**FAST, "warmup_steps": 1, "finetune_steps": 0}
+    pre = _lstm(CAMP(seed=0, schedule="freeze", **short).fit(data).raw_state_)
+    frz = _lstm(CAMP(seed=0, schedule="freeze", **FAST).fit(data).raw_state_)
+    stg = _lstm(CAMP(seed=0, schedule="staged", **FAST).fit(data).raw_state_)
+    for k in pre:
+        assert torch.equal(pre[k], frz[k]), k
+    assert any(not torch.equal(pre[k], stg[k]) for k in pre)
+
+
+@pytest.mark.parametrize("over", [{"recon_target": "dft"}, {"recon_target": "raw"},
+                                  {"vq": False}, {"lowdim_encoder": "mlp"}])
+def test_variants_fit_and_predict(data, over):
+    est = CAMP(seed=0, **FAST, **over).fit(data)
+    a, _ = est.predict({"state": cue_observations(1)[0]})
+    assert a.shape == (2,) and np.all(np.isfinite(a))
+    if over.get("vq") is False:
+        assert est.model_.vq is None
