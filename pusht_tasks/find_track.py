@@ -19,7 +19,8 @@ STOP_DEPTH = 4.0                              # thickness of the invisible stop 
 GOAL_CENTER = (256.0, 115.0)
 GOAL_DRAW_RADIUS = 42.0
 GOAL_RADIUS = 30.0       # success: the T's centre of gravity this close to the goal centre
-TRY_MARGIN = 6.0         # a track is tried when the T's top is within this of the band bottom
+TRY_MARGIN = 1.5         # a track is tried when the T's top reaches the band bottom (+ this)
+TRY_INSET = 10.0         # ... with its centre of gravity this far inside the track's x extent
 LEAVE_MARGIN = 20.0      # ... and left again once the T's top is this far below it
 
 
@@ -56,8 +57,9 @@ class FindTrackEnv(MemoryTEnv):
         next action. ``tests/test_pusht_aliasing.py`` builds both.
     Success
         The T's centre of gravity within 30 px of the goal centre (terminating). A track counts
-        as tried when the T's topmost point comes within 6 px of the band bottom while its
-        centre of gravity is within the track's x extent, and as left once that point is 20 px
+        as tried when the T's topmost point reaches the band bottom (within 1.5 px: the T
+        touches the stop or enters the track) while its
+        centre of gravity is within the track's x extent (inset by 10 px), and as left once that point is 20 px
         below the band again; entering a tried track after leaving it terminates with
         ``info["failure"] == "retried_track"``. Reward: 1 on success.
     Randomization
@@ -114,7 +116,8 @@ class FindTrackEnv(MemoryTEnv):
         if self.block_top() >= BAND_BOTTOM + TRY_MARGIN:
             return None
         for i, (x0, x1) in enumerate(TRACKS):
-            if x0 <= cx <= x1:
+            # a T straddling a divider is trying neither track
+            if x0 + TRY_INSET <= cx <= x1 - TRY_INSET:
                 return i
         return None
 

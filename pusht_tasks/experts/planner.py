@@ -1,0 +1,164 @@
+"""Sampling-based push planner over the env's own simulator (the experts' motor skill).
+
+A *push primitive* is: retreat from the block, travel around it on a circle that clears it, drop
+in behind it at the chosen side, then push through it for a few steps at a chosen speed. The
+planner samples primitives, rolls each out on a private copy of the physics (a second
+:class:`~pusht_tasks.core.Sim` built with the same layout and set to the env's current bodies)
+and returns the action sequence of the cheapest. The env's own pymunk space is never touched,
+so recorded actions replay exactly without the expert.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from pusht_tasks.core import AGENT_RADIUS, TEE_RADIUS, Sim, StaticBox, tee_cog, tee_polygons
+
+CLEAR_RADIUS = TEE_RADIUS + AGENT_RADIUS + 12.0  # a pusher this far from the CoG cannot touch
+ARC_STEP = 0.55       # radians of travel around the block per control step
+CostFn = Callable[[Sim, np.ndarray], float]
+
+
+class PushPlanner:
+    """Plan pushes of one block on a private simulator.
+
+    Parameters
+    ----------
+    n_blocks : int
+        Blocks in the scene.
+    statics : sequence of StaticBox
+        Extra static walls the planner should know about.
+    rng : numpy.random.Generator
+        Source of the candidate sampling (seeded by the expert).
+    """
+
+    def __init__(self, n_blocks: int, statics: Sequence[StaticBox], rng: np.random.Generator):
+        self.sim = Sim(n_blocks, statics)
+        self.rng = rng
+
+    # --- rollouts ------------------------------------------------------------------------------
+    def _load(self, state: np.ndarray) -> None:
+        # set the bodies in place (no rebuild: the stale contact cache does not matter here)
+        sim = self.sim
+        sim.agent.position = (state[0], state[1])
+        sim.agent.velocity = (state[2], state[3])
+        for i, b in enumerate(sim.blocks):
+            x, y, ang, vx, vy, w = state[4 + 6 * i: 10 + 6 * i]
+            b.angle = ang
+            b.position = (x, y)
+            b.velocity = (vx, vy)
+            b.angular_velocity = w
+
+    def rollout(self, state: np.ndarray, actions: Sequence, cost: CostFn) -> float:
+        """Cost after executing ``actions`` from the physical ``state``.
+
+        If ``cost`` has a ``path`` attribute (``path(sim) -> float``), it is added after every
+        step: a penalty on what the block passes through, not only on where it ends.
+        """
+        self._load(state)
+        path = getattr(cost, "path", None)
+        extra = 0.0
+        for a in actions:
+            self.sim.step(a)
+            if path is not None:
+                extra += path(self.sim)
+        return cost(self.sim, state) + extra
+
+    # --- primitives ----------------------------------------------------------------------------
+    @staticmethod
+    def primitive(state: np.ndarray, block: int, phi: float, offset: float, speed: float,
+                  n_push: int) -> list:
+        """Actions of one push primitive on ``block`` from side ``phi``.
+
+        Parameters
+        ----------
+        state : numpy.ndarray
+            Physical state (``Sim.physical_state`` layout).
+        block : int
+            Index of the block to push.
+        phi : float
+            Direction (radians) from the block's CoG to where the pusher drops in; the push goes
+            the opposite way, towards the CoG.
+        offset : float
+            Lateral offset of the push line from the CoG (px), to turn the block.
+        speed : float
+            Pusher target advance per step while pushing (px).
+        n_push : int
+            Push steps.
+        """
+        ax, ay = state[0], state[1]
+        x, y, ang = state[4 + 6 * block: 7 + 6 * block]
+        cx, cy = tee_cog(x, y, ang)
+        ux, uy = -math.cos(phi), -math.sin(phi)          # push direction
+        px, py = -uy, ux                                  # lateral unit vector
+        acts = []
+        r = math.hypot(ax - cx, ay - cy)
+        th = math.atan2(ay - cy, ax - cx)
+        dth = (phi - th + math.pi) % (2 * math.pi) - math.pi
+        if abs(dth) > 0.35 or r > CLEAR_RADIUS + 40.0:
+            # go round: first out to the clearing circle, then along it
+            if r < CLEAR_RADIUS:
+                acts.append((cx + CLEAR_RADIUS * math.cos(th), cy + CLEAR_RADIUS * math.sin(th)))
+            n_arc = int(math.ceil(abs(dth) / ARC_STEP))
+            for k in range(1, n_arc + 1):
+                t = th + dth * k / n_arc
+                acts.append((cx + (CLEAR_RADIUS + 8.0) * math.cos(t),
+                             cy + (CLEAR_RADIUS + 8.0) * math.sin(t)))
+        # drop in just outside the block's extent along the push line
+        verts = [v for part in tee_polygons(x, y, ang) for v in part]
+        support = max((cx - vx) * ux + (cy - vy) * uy for vx, vy in verts)
+        d0 = support + AGENT_RADIUS + 2.0
+        qx, qy = cx - ux * d0 + px * offset, cy - uy * d0 + py * offset
+        acts.append((qx, qy))
+        acts.append((qx, qy))
+        for k in range(1, n_push + 1):
+            acts.append((qx + ux * speed * k, qy + uy * speed * k))
+        return [(min(max(a, 0.0), 512.0), min(max(b, 0.0), 512.0)) for a, b in acts]
+
+    def plan(self, state: np.ndarray, block: int, goal_dir: float, cost: CostFn,
+             n_samples: int = 32, speeds: Sequence[float] = (6.0, 12.0, 20.0),
+             pushes: Sequence[int] = (3, 6, 10), spread: float = 1.1,
+             offsets: Sequence[float] = (-25.0, -10.0, 0.0, 10.0, 25.0),
+             time_cost: float = 0.3) -> tuple[list, float]:
+        """Sample primitives around ``goal_dir`` and return the best ``(actions, cost)``.
+
+        ``goal_dir`` is the direction the block should move; candidates drop in on the opposite
+        side, spread by up to ``spread`` radians, plus a few from any side. ``time_cost`` per
+        step favours short primitives among equally good ones.
+        """
+        base = goal_dir + math.pi
+        best, best_cost = None, math.inf
+        for k in range(n_samples):
+            if k < n_samples * 3 // 4:
+                phi = base + self.rng.uniform(-spread, spread) * (0.0 if k == 0 else 1.0)
+            else:
+                phi = self.rng.uniform(-math.pi, math.pi)
+            off = 0.0 if k == 0 else float(self.rng.choice(offsets))
+            sp = float(self.rng.choice(speeds))
+            n = int(self.rng.choice(pushes))
+            acts = self.primitive(state, block, phi, off, sp, n)
+            c = self.rollout(state, acts, cost) + time_cost * len(acts)
+            if c < best_cost:
+                best, best_cost = acts, c
+        return best, best_cost
+
+
+def cog_distance_cost(block: int, target: Sequence[float], others_weight: float = 3.0) -> CostFn:
+    """Cost: distance of ``block``'s CoG to ``target`` plus displacement of the other blocks."""
+    tx, ty = float(target[0]), float(target[1])
+
+    def cost(sim: Sim, start: np.ndarray) -> float:
+        cx, cy = sim.block_cog(block)
+        c = math.hypot(cx - tx, cy - ty)
+        for j in range(sim.n_blocks):
+            if j != block:
+                x0, y0, a0 = start[4 + 6 * j: 7 + 6 * j]
+                sx, sy = tee_cog(x0, y0, a0)
+                ex, ey = sim.block_cog(j)
+                c += others_weight * math.hypot(ex - sx, ey - sy)
+        return c
+
+    return cost

@@ -1,0 +1,167 @@
+"""Memory-T-Bench envs: Gymnasium compliance, determinism, state access, reset semantics."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import pusht_tasks
+from pusht_tasks.core import PUSHT_GOAL_POSE, tee_coverage, tee_polygons
+
+MODES = ("state", "pixels", "pixels_agent_pos")
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("task_id", pusht_tasks.TASK_IDS)
+@pytest.mark.parametrize("mode", MODES)
+def test_check_env(task_id, mode):
+    env = pusht_tasks.make_env(task_id, obs_mode=mode, render_mode="rgb_array")
+    check_env(env.unwrapped, skip_render_check=False)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    assert info["is_success"] is False and info["failure"] is None
+    frame = env.render()
+    assert frame.shape == (512, 512, 3) and frame.dtype == np.uint8
+
+
+def test_registered_ids_and_gym_make():
+    assert set(pusht_tasks.TASK_IDS) == {"MemoryT/PushT-v0", "MemoryT/MultiGoals-v0",
+                                         "MemoryT/SwapDirect-v0", "MemoryT/SwapShuffle-v0",
+                                         "MemoryT/FindTrack-v0"}
+    env = gym.make("MemoryT/MultiGoals-v0", obs_type="pixels")
+    obs, _ = env.reset(seed=1)
+    assert obs.shape == (96, 96, 3) and obs.dtype == np.uint8
+    with pytest.raises(ValueError, match="unknown task id"):
+        pusht_tasks.make_env("MemoryT/Nope-v0")
+    with pytest.raises(ValueError, match="obs_type"):
+        pusht_tasks.make_env("MemoryT/PushT-v0", obs_mode="rgbd")
+
+
+def _rollout(task_id, mode, seed, n=40):
+    env = pusht_tasks.make_env(task_id, obs_mode=mode)
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    states, obss = [env.unwrapped.get_state()], [obs]
+    for _ in range(n):
+        obs, r, term, trunc, info = env.step(rng.uniform(0, 512, size=2))
+        states.append(env.unwrapped.get_state())
+        obss.append(obs)
+        if term or trunc:
+            break
+    return np.array(states), obss
+
+
+@pytest.mark.parametrize("task_id", pusht_tasks.TASK_IDS)
+def test_same_seed_same_numbers(task_id):
+    s1, o1 = _rollout(task_id, "pixels_agent_pos", 7)
+    s2, o2 = _rollout(task_id, "pixels_agent_pos", 7)
+    assert s1.dtype == np.float64 and np.array_equal(s1, s2)
+    assert all(np.array_equal(a["pixels"], b["pixels"]) for a, b in zip(o1, o2))
+    s3, _ = _rollout(task_id, "state", 8)
+    assert not np.array_equal(s1[0], s3[0]), "different seeds should give different episodes"
+
+
+@pytest.mark.parametrize("task_id", pusht_tasks.TASK_IDS)
+def test_replay_of_recorded_actions_is_bit_identical(task_id):
+    """What the CLI's replay does: reset(seed) then the recorded actions (from the expert)."""
+    env = pusht_tasks.make_env(task_id)
+    expert = pusht_tasks.make_expert(env)
+    obs, info = env.reset(seed=3)
+    expert.reset()
+    actions, states = [], [env.unwrapped.get_state()]
+    for _ in range(60):
+        a = expert.act(obs, info)
+        obs, _, term, trunc, info = env.step(a)
+        actions.append(a)
+        states.append(env.unwrapped.get_state())
+        if term or trunc:
+            break
+    env2 = pusht_tasks.make_env(task_id)
+    env2.reset(seed=3)
+    replay = [env2.unwrapped.get_state()]
+    for a in actions:
+        env2.step(a)
+        replay.append(env2.unwrapped.get_state())
+    assert np.array_equal(np.array(states), np.array(replay))
+
+
+@pytest.mark.parametrize("task_id", pusht_tasks.TASK_IDS)
+def test_set_state_restores_observation_and_hidden_state(task_id):
+    env = pusht_tasks.make_env(task_id).unwrapped
+    env.reset(seed=11)
+    for a in np.random.default_rng(0).uniform(100, 400, size=(15, 2)):
+        env.step(a)
+    s = env.get_state()
+    obs = env.visible_state()
+    priv = env.privileged_info()
+    other = pusht_tasks.make_env(task_id).unwrapped
+    other.reset(seed=12)
+    other.set_state(s)
+    np.testing.assert_allclose(other.visible_state(), obs, atol=1e-9)
+    np.testing.assert_allclose(other.get_state(), s, atol=1e-9)
+    for k, v in priv.items():
+        np.testing.assert_allclose(np.asarray(other.privileged_info()[k], float),
+                                   np.asarray(v, float), atol=1e-9)
+    with pytest.raises(ValueError, match="get_state"):
+        other.set_state(s[:-1])
+
+
+def test_pusht_reset_to_state_matches_reference_semantics():
+    # the example of the reference's docstring: the block overlaps the wall and is pushed out
+    env = pusht_tasks.make_env("MemoryT/PushT-v0")
+    obs, _ = env.reset(options={"reset_to_state": [0.0, 10.0, 20.0, 30.0, 1.0]})
+    np.testing.assert_allclose(obs, [0.0, 10.0, 57.866196, 50.686398, 1.0], atol=1e-5)
+    # a free placement is exact up to the legacy position-then-angle rotation about the CoG
+    obs, _ = env.reset(options={"reset_to_state": [100.0, 100.0, 300.0, 300.0, 0.0]})
+    np.testing.assert_allclose(obs, [100.0, 100.0, 300.0, 300.0, 0.0], atol=1e-9)
+
+
+def test_pusht_success_terminates_and_reward_is_coverage():
+    env = pusht_tasks.make_env("MemoryT/PushT-v0")
+    gx, gy, ga = PUSHT_GOAL_POSE
+    # put the block exactly on the goal pose through the full-state accessor
+    env.reset(seed=0)
+    env.unwrapped.set_state(np.concatenate([[50, 50, 0, 0], [gx, gy, ga, 0, 0, 0], [0]]))
+    obs, reward, term, trunc, info = env.step([50.0, 50.0])
+    assert info["coverage"] > 0.999 and info["is_success"] and term and reward == 1.0
+    env.reset(seed=0)
+    obs, reward, term, trunc, info = env.step([50.0, 50.0])
+    assert np.isclose(reward, min(info["coverage"] / 0.95, 1.0)) and not info["is_success"]
+
+
+def test_coverage_matches_shapely():
+    shapely = pytest.importorskip("shapely")
+    from shapely.geometry import MultiPolygon, Polygon
+
+    rng = np.random.default_rng(0)
+    goal = MultiPolygon([Polygon(p) for p in tee_polygons(*PUSHT_GOAL_POSE)])
+    for _ in range(200):
+        pose = (256 + rng.normal(0, 40), 256 + rng.normal(0, 40), rng.uniform(-np.pi, np.pi))
+        block = MultiPolygon([Polygon(p) for p in tee_polygons(*pose)])
+        ref = goal.intersection(block).area / goal.area
+        assert math.isclose(tee_coverage(pose, PUSHT_GOAL_POSE), ref, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("task_id", pusht_tasks.TASK_IDS)
+def test_pixels_show_the_scene(task_id):
+    env = pusht_tasks.make_env(task_id, obs_mode="pixels_agent_pos")
+    obs, _ = env.reset(seed=5)
+    img, pos = obs["pixels"], obs["agent_pos"]
+    # the pusher is drawn where agent_pos says (royal blue core)
+    r, c = int(pos[1] / 512 * 96), int(pos[0] / 512 * 96)
+    patch = img[max(r - 1, 0):r + 2, max(c - 1, 0):c + 2].reshape(-1, 3).astype(int)
+    assert np.any((patch[:, 2] > 200) & (patch[:, 0] < 120))
+    obs2, *_ = env.step(pos + np.array([80.0, 0.0]))
+    assert not np.array_equal(obs2["pixels"], img)
+
+
+def test_state_obs_layouts():
+    sizes = {"MemoryT/PushT-v0": 5, "MemoryT/MultiGoals-v0": 5, "MemoryT/SwapDirect-v0": 8,
+             "MemoryT/SwapShuffle-v0": 8, "MemoryT/FindTrack-v0": 5}
+    for tid, n in sizes.items():
+        obs, _ = pusht_tasks.make_env(tid).reset(seed=0)
+        assert obs.shape == (n,) and obs.dtype == np.float64
