@@ -104,8 +104,13 @@ class ManiSkillAdapter(gym.Env):
         )
         if camera_size != 128:
             self._env_kwargs["sensor_configs"] = dict(width=int(camera_size), height=int(camera_size))
-        spec = gym.spec(task_id)
-        self.max_episode_steps = int(max_episode_steps or spec.max_episode_steps)
+        self.max_episode_steps = int(max_episode_steps or gym.spec(task_id).max_episode_steps)
+        # a spec of our own, so that code which dispatches on env.spec.id (camp.envs.make_expert) works
+        self.spec = gym.envs.registration.EnvSpec(
+            id=task_id, entry_point="maniskill_tasks:make_env", max_episode_steps=self.max_episode_steps,
+            kwargs=dict(task_id=task_id, obs_mode=obs_mode, render_mode=render_mode,
+                        ignore_terminations=ignore_terminations, camera_size=camera_size, **task_kwargs),
+        )
         try:
             ms_env = gym.make(task_id, render_mode=render_mode, **self._env_kwargs)
         except RuntimeError as err:

@@ -66,6 +66,11 @@ class MemoryManipEnv(BaseEnv):
         if kwargs.get("num_envs", 1) != 1:
             raise ValueError("Memory-Manip-Bench tasks run one environment per process (num_envs=1, sim_backend='physx_cpu')")
         self.robot_init_qpos_noise = robot_init_qpos_noise
+        # Rebuild the scene at every reset. PhysX keeps contact and solver caches across resets
+        # that no state restore clears, so without this the same seed and actions give different
+        # trajectories once the hand presses on a locked door (measured: up to 20 rad/s apart in
+        # joint velocity after 60 steps). Rebuilding costs ~0.17 s per reset in state mode.
+        kwargs.setdefault("reconfiguration_freq", 1)
         self.episode = None
         self.episode_key = 0
         super().__init__(*args, robot_uids=robot_uids, **kwargs)
@@ -95,6 +100,9 @@ class MemoryManipEnv(BaseEnv):
         # all randomness of an episode from the episode RNG that ManiSkill seeds from reset(seed)
         self.episode_key = int(self._episode_rng.randint(2**31))
         rng = np.random.default_rng(self.episode_key)
+        # the table is kinematic; set its pose every episode so the saved state is bit-identical
+        # for the same seed (left alone, its quaternion drifts by an ulp after the first episode)
+        self.table_scene.table.set_pose(sapien.Pose(p=[-0.12, 0, -0.9196429], q=[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]))
         qpos = ROBOT_HOME_QPOS.copy()
         qpos[:7] += rng.normal(0.0, self.robot_init_qpos_noise, 7)
         qpos[7:] = self.HOME_FINGER_QPOS

@@ -39,11 +39,17 @@ class WaypointExpert:
     def _task(self):
         return self.env.unwrapped.base_env
 
-    def reset(self) -> None:
-        """Plan the current episode (call after ``env.reset``; ``act`` also re-plans on a new episode)."""
+    def reset(self, seed: int | None = None) -> None:
+        """Plan the current episode (call after ``env.reset``; ``act`` also re-plans on a new episode).
+
+        ``seed`` seeds this episode's search order; without it the order comes from the expert's
+        ``seed`` and episode count or, failing that, from the episode's own random key.
+        """
         task = self._task
         self._key = task.episode_key
-        if self.seed is None:
+        if seed is not None:
+            rng = np.random.default_rng([int(seed), 0x5EA7C4])
+        elif self.seed is None:
             rng = np.random.default_rng([self._key, 0x5EA7C4])
         else:
             rng = np.random.default_rng([self.seed, self._episodes])
