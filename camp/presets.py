@@ -9,7 +9,8 @@ value, and an explicit parameter overrides it (``CAMP(preset="cpu", finetune_ste
 ``cpu``
     A budget that shows the method working on 2 CPU cores within about an hour per model on
     ``state`` observations: the paper's memory sizes (d_h 64, K 32, d_m 32, K_q 128, H 8), a
-    U-Net of ~2M parameters instead of ~65M (see ``spec/platform.md``), fewer steps and larger
+    U-Net of ~1.1M parameters instead of ~65M (``(32, 64, 128)``: a 16-step DDIM chunk in
+    ~25 ms at batch 1 on one core; ``spec/platform.md``), fewer steps and larger
     learning rates than the paper.
 ``paper``
     The paper's hyperparameters (its appendix table): d_h 64, K 32, d_m 32, batch 16 episodes for
@@ -44,7 +45,7 @@ _COMMON: dict[str, Any] = {
 PRESETS: dict[str, dict[str, Any]] = {
     "paper": {**_COMMON, "image_crop": 0.9},
     "cpu": {**_COMMON,
-            "down_dims": (64, 128, 256), "step_embed_dim": 64, "encoder_width": 32,
+            "down_dims": (32, 64, 128), "step_embed_dim": 64, "encoder_width": 32,
             "pretrain_steps": 3000, "warmup_steps": 4000, "finetune_steps": 4000,
             "pretrain_lr": 1e-3, "lr": 3e-4, "lr_warmup_steps": 200, "log_every": 50},
     "smoke": {**_COMMON,

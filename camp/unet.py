@@ -45,7 +45,10 @@ class _ConvNormMish(nn.Module):
         self.norm = nn.GroupNorm(groups, cout)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.mish(self.norm(self.conv(x)))
+        # functional calls: at batch 1 the per-module call overhead is a large share of the time
+        c, n = self.conv, self.norm
+        x = F.conv1d(x, c.weight, c.bias, padding=c.padding)
+        return F.mish(F.group_norm(x, n.num_groups, n.weight, n.bias, n.eps))
 
 
 class _FiLMResBlock(nn.Module):
@@ -57,14 +60,15 @@ class _FiLMResBlock(nn.Module):
         self.block2 = _ConvNormMish(cout, cout, kernel, groups)
         self.film_time = nn.Linear(time_dim, 2 * cout)
         self.film_cond = nn.Linear(cond_dim, 2 * cout, bias=False) if cond_dim > 0 else None
-        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else nn.Identity()
+        self.skip = nn.Conv1d(cin, cout, 1) if cin != cout else None
 
-    def forward(self, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
-        """``film``: ``(B, 2 * cout)``, scale then bias."""
-        out = self.block1(x)
-        scale, bias = film[:, : self.out_channels, None], film[:, self.out_channels:, None]
-        out = self.block2(scale * out + bias)
-        return out + self.skip(x)
+    def forward(self, x: torch.Tensor, scale: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
+        """FiLM ``scale`` and ``bias``: ``(B, cout, 1)`` each."""
+        out = self.block1.forward(x)
+        out = self.block2.forward(torch.addcmul(bias, scale, out))
+        if self.skip is None:
+            return out + x
+        return out + F.conv1d(x, self.skip.weight, self.skip.bias)
 
 
 class ConditionalUnet1D(nn.Module):
@@ -125,38 +129,46 @@ class ConditionalUnet1D(nn.Module):
         c = F.mish(cond)
         return [b.film_cond(c) for b in self._blocks]
 
+    def _split(self, films: list[torch.Tensor]) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        out = []
+        for b, f in zip(self._blocks, films):
+            c = b.out_channels
+            out.append((f[:, :c, None].contiguous(), f[:, c:, None].contiguous()))
+        return out
+
     def film_for_sampling(self, timesteps: torch.Tensor, cond: torch.Tensor | None
-                          ) -> list[list[torch.Tensor]]:
+                          ) -> list[list[tuple[torch.Tensor, torch.Tensor]]]:
         """FiLM parameters for every sampling step at once.
 
-        Returns ``films[s][block]`` of shape ``(B, 2 * C_block)`` for each of the ``S`` timesteps,
-        to be passed to :meth:`forward_film`.
+        Returns ``films[s][block] = (scale, bias)``, each ``(B, C_block, 1)``, for each of the
+        ``S`` timesteps, to be passed to :meth:`forward_film`.
         """
         time = self._time_film(timesteps)  # per block (S, 2C)
         cnd = self._cond_film(cond)  # per block (B, 2C)
         films = []
         for s in range(len(timesteps)):
             if cnd is None:
-                films.append([t[s: s + 1] for t in time])
+                films.append(self._split([t[s: s + 1] for t in time]))
             else:
-                films.append([t[s: s + 1] + c for t, c in zip(time, cnd)])
+                films.append(self._split([t[s: s + 1] + c for t, c in zip(time, cnd)]))
         return films
 
     # --- network ----------------------------------------------------------------------------
-    def forward_film(self, sample: torch.Tensor, films: list[torch.Tensor]) -> torch.Tensor:
-        """Noise prediction ``(B, H, A)`` with precomputed FiLM parameters (one per block)."""
+    def forward_film(self, sample: torch.Tensor,
+                     films: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+        """Noise prediction ``(B, H, A)`` with precomputed FiLM ``(scale, bias)`` per block."""
         x = sample.transpose(1, 2)
         it = iter(films)
         skips = []
         for b1, b2, down in self.down:
-            x = b2(b1(x, next(it)), next(it))
+            x = b2(b1(x, *next(it)), *next(it))
             skips.append(x)
             x = down(x)
         for b in self.mid:
-            x = b(x, next(it))
+            x = b(x, *next(it))
         for b1, b2, up in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
-            x = up(b2(b1(x, next(it)), next(it)))
+            x = up(b2(b1(x, *next(it)), *next(it)))
         return self.final(x).transpose(1, 2)
 
     def forward(self, sample: torch.Tensor, timesteps: torch.Tensor,
@@ -179,4 +191,4 @@ class ConditionalUnet1D(nn.Module):
         time = self._time_film(timesteps)
         cnd = self._cond_film(cond)
         films = time if cnd is None else [t + c for t, c in zip(time, cnd)]
-        return self.forward_film(sample, films)
+        return self.forward_film(sample, self._split(films))

@@ -8,6 +8,7 @@ from cli.bench import bench
 from cli.collect import collect
 from cli.eval import eval_cmd
 from cli.replay import replay
+from cli.train import train
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
@@ -29,6 +30,7 @@ cli.add_command(collect)
 cli.add_command(eval_cmd)
 cli.add_command(bench)
 cli.add_command(replay)
+cli.add_command(train)
 
 if __name__ == "__main__":
     cli()

@@ -1,0 +1,64 @@
+"""``camp-cli train``: fit CAMP, the DP baseline or an ablation on a demonstration file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+
+def _parse_overrides(pairs: tuple[str, ...]) -> dict:
+    out = {}
+    for pair in pairs:
+        if "=" not in pair:
+            raise click.BadParameter(f"{pair!r} is not KEY=VALUE (e.g. --set finetune_steps=500)")
+        key, value = pair.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value  # a bare string, e.g. --set recon_target=dft
+        if isinstance(out[key], list):
+            out[key] = tuple(out[key])
+    return out
+
+
+@click.command()
+@click.option("--task", required=True, help="Task id the demos come from, e.g. MemoryT/MultiGoals-v0.")
+@click.option("--demos", "demos", required=True, type=click.Path(exists=True, dir_okay=True),
+              help="Demonstrations (.h5 with its .json, or a Diffusion Policy .zarr).")
+@click.option("--method", default="camp", show_default=True,
+              help="camp, dp, or an ablation: camp-raw, camp-dft, camp-novq, camp-joint, "
+                   "camp-freeze, camp-finetune.")
+@click.option("--preset", default="cpu", show_default=True,
+              type=click.Choice(["smoke", "cpu", "paper"]), help="Hyperparameter preset.")
+@click.option("--out", required=True, type=click.Path(file_okay=False),
+              help="Folder for run folders ({task}__{method}__{seed}__{time}).")
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, ...")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override a hyperparameter (JSON value), e.g. --set finetune_steps=500.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def train(task: str, demos: str, method: str, preset: str, out: str, seed: int, device: str,
+          overrides: tuple[str, ...], quiet: bool) -> None:
+    """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/."""
+    import camp
+    from camp.bench import METHODS
+    from camp.data import load_dataset
+    from camp.estimator import run_name
+
+    if method not in METHODS:
+        raise click.BadParameter(f"unknown method {method!r}; choose from {sorted(METHODS)}",
+                                 param_hint="--method")
+    dataset = load_dataset(demos)
+    if dataset.env_id is not None and dataset.env_id != task:
+        raise click.UsageError(f"{demos} holds demonstrations of {dataset.env_id}, not {task}: "
+                               f"pass --task {dataset.env_id} or other demos")
+    cls_name, params = METHODS[method]
+    kwargs = {**params, **_parse_overrides(overrides)}
+    est = getattr(camp, cls_name)(preset=preset, seed=seed, device=device, verbose=not quiet,
+                                  **kwargs)
+    run_dir = Path(out) / run_name(task, method, seed)
+    click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {run_dir}")
+    est.fit(dataset, run_dir=run_dir)
+    click.echo(f"saved {run_dir / 'checkpoint'}")
