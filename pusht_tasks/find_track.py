@@ -21,7 +21,7 @@ GOAL_DRAW_RADIUS = 42.0
 GOAL_RADIUS = 30.0       # success: the T's centre of gravity this close to the goal centre
 TRY_MARGIN = 1.5         # a track is tried when the T's top reaches the band bottom (+ this)
 TRY_INSET = 10.0         # ... with its centre of gravity this far inside the track's x extent
-LEAVE_MARGIN = 20.0      # ... and left again once the T's top is this far below it
+LEAVE_MARGIN = 60.0      # ... and left again once the T's top is this far below it
 
 
 def _box(x0, y0, x1, y1):
@@ -59,8 +59,10 @@ class FindTrackEnv(MemoryTEnv):
         The T's centre of gravity within 30 px of the goal centre (terminating). A track counts
         as tried when the T's topmost point reaches the band bottom (within 1.5 px: the T
         touches the stop or enters the track) while its
-        centre of gravity is within the track's x extent (inset by 10 px), and as left once that point is 20 px
-        below the band again; entering a tried track after leaving it terminates with
+        centre of gravity is below the band's top and within the track's x extent (inset by 10 px), and as left once the
+        T has gone elsewhere (centre of gravity outside the track's x extent, or its topmost point
+        60 px below the band); going on pushing at a mouth without leaving is the same try.
+        Entering a tried track after leaving it terminates with
         ``info["failure"] == "retried_track"``. Reward: 1 on success.
     Randomization
         Open track ~ U{0, 1, 2}; T centre of gravity x ~ U(140, 372), y ~ U(398, 420), angle ~
@@ -112,8 +114,9 @@ class FindTrackEnv(MemoryTEnv):
 
     def track_at_mouth(self) -> int | None:
         """Index of the track whose mouth the T is in (tried-zone test), else None."""
-        cx, _ = self.sim.block_cog(0)
-        if self.block_top() >= BAND_BOTTOM + TRY_MARGIN:
+        cx, cy = self.sim.block_cog(0)
+        # at (or in) a mouth from below; a T that has come out above the band is trying nothing
+        if self.block_top() >= BAND_BOTTOM + TRY_MARGIN or cy < BAND_TOP:
             return None
         for i, (x0, x1) in enumerate(TRACKS):
             # a T straddling a divider is trying neither track
@@ -129,10 +132,11 @@ class FindTrackEnv(MemoryTEnv):
             if self._tried[i] and self._left[i]:
                 failure = "retried_track"
             self._tried[i] = True
-        for k in range(3):
-            if self._tried[k] and top > BAND_BOTTOM + LEAVE_MARGIN:
-                self._left[k] = True
         cx, cy = self.sim.block_cog(0)
+        for k in range(3):
+            x0, x1 = TRACKS[k]
+            if self._tried[k] and (top > BAND_BOTTOM + LEAVE_MARGIN or not x0 <= cx <= x1):
+                self._left[k] = True
         success = math.hypot(cx - GOAL_CENTER[0], cy - GOAL_CENTER[1]) < GOAL_RADIUS
         return float(success), success and failure is None, failure
 

@@ -146,13 +146,28 @@ class PushPlanner:
         return best, best_cost
 
 
+WALL_MARGIN = 5.0  # a T closer than this to the boundary walls is hard to push back out
+
+
+def wall_penalty(sim: Sim, block: int) -> float:
+    """100 if ``block`` ends within ``WALL_MARGIN`` of the boundary walls (the pusher cannot get
+    behind a T pressed flat against a wall: its targets stop at the workspace edge)."""
+    lo, hi = 7.0 + WALL_MARGIN, 504.0 - WALL_MARGIN
+    for part in tee_polygons(*sim.block_pose(block)):
+        for x, y in part:
+            if x < lo or x > hi or y < lo or y > hi:
+                return 100.0
+    return 0.0
+
+
 def cog_distance_cost(block: int, target: Sequence[float], others_weight: float = 3.0) -> CostFn:
-    """Cost: distance of ``block``'s CoG to ``target`` plus displacement of the other blocks."""
+    """Cost: distance of ``block``'s CoG to ``target``, displacement of the other blocks, and
+    :func:`wall_penalty`."""
     tx, ty = float(target[0]), float(target[1])
 
     def cost(sim: Sim, start: np.ndarray) -> float:
         cx, cy = sim.block_cog(block)
-        c = math.hypot(cx - tx, cy - ty)
+        c = math.hypot(cx - tx, cy - ty) + wall_penalty(sim, block)
         for j in range(sim.n_blocks):
             if j != block:
                 x0, y0, a0 = start[4 + 6 * j: 7 + 6 * j]

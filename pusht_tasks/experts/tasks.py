@@ -40,6 +40,14 @@ class _Expert:
         self._needs_init = True
         self._queue = []
 
+    def rebind(self, env) -> None:
+        """Continue this expert's episode, with its memory, on ``env`` (another env whose state
+        was set with ``set_state``). Used to show aliasing: same observation, other memory."""
+        self.env = env.unwrapped
+        self._last_elapsed = self.env._elapsed
+        self._queue = []
+        self._goal = None
+
     def _begin(self) -> None:
         u = self.env
         seed = self._seed
@@ -68,7 +76,8 @@ class _Expert:
     def act(self, obs, info) -> np.ndarray:
         """Next pusher target for the current env state."""
         u = self.env
-        if self._needs_init or u._elapsed < self._last_elapsed or u._elapsed == 0:
+        if self._needs_init or u._elapsed < self._last_elapsed or (
+                u._elapsed == 0 and self._last_elapsed != 0):
             self._begin()
         self._last_elapsed = u._elapsed
         block, target, key = self._subgoal()
@@ -177,10 +186,12 @@ class FindTrackExpert(_Expert):
         allowed = {self._mouth(self.env.sim)}
         if phase == "enter":
             allowed.add(self.order[self.k])
+        # while staging keep well clear of every mouth: the model lacks the stops not yet found
+        margin = 3.0 if phase == "enter" else 12.0
 
         def mouth_penalty(sim):
             # touching any other track's mouth on the way would count as trying it
-            j = self._mouth(sim)
+            j = self._mouth(sim, margin)
             return 500.0 if j is not None and j not in allowed else 0.0
 
         def cost(sim, start):
@@ -212,12 +223,12 @@ class FindTrackExpert(_Expert):
     def _top(sim):
         return min(y for part in tee_polygons(*sim.block_pose(0)) for _, y in part)
 
-    def _mouth(self, sim):
-        from pusht_tasks.find_track import BAND_BOTTOM, TRACKS, TRY_INSET
+    def _mouth(self, sim, margin: float = 3.0):
+        from pusht_tasks.find_track import BAND_BOTTOM, BAND_TOP, TRACKS, TRY_INSET
 
-        if self._top(sim) >= BAND_BOTTOM + 3.0:
+        cx, cy = sim.block_cog(0)
+        if self._top(sim) >= BAND_BOTTOM + margin or cy < BAND_TOP:
             return None
-        cx = sim.block_cog(0)[0]
         for i, (x0, x1) in enumerate(TRACKS):
             if x0 + TRY_INSET - 5.0 <= cx <= x1 - TRY_INSET + 5.0:
                 return i
@@ -235,7 +246,7 @@ class FindTrackExpert(_Expert):
         i = self.order[self.k]
         tx = self._track_x(i)
         if self.phase == "stage":
-            if abs(cx - tx) < 10.0 and abs(cy - self.STAGE_Y) < 18.0 \
+            if abs(cx - tx) < 14.0 and abs(cy - self.STAGE_Y) < 18.0 \
                     and u.block_top() > BAND_BOTTOM + 20.0:
                 self.phase = "enter"
                 self._stall = 0

@@ -1,0 +1,84 @@
+"""Scripted experts: success on a few seeds per task, and demonstrator-like behaviour."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import pusht_tasks
+
+# (task, seeds, minimum successes); the 100-seed rates are in scripts/measure_experts.py
+CASES = [
+    ("MemoryT/MultiGoals-v0", range(4), 4),
+    ("MemoryT/SwapDirect-v0", range(4), 4),
+    ("MemoryT/SwapShuffle-v0", range(4), 4),
+    ("MemoryT/FindTrack-v0", range(4), 4),
+    ("MemoryT/PushT-v0", range(4), 3),
+]
+
+
+def _episode(task_id, seed, record=None):
+    env = pusht_tasks.make_env(task_id)
+    expert = pusht_tasks.make_expert(env)
+    obs, info = env.reset(seed=seed)
+    expert.reset()
+    while True:
+        obs, _, term, trunc, info = env.step(expert.act(obs, info))
+        if record is not None:
+            record(env.unwrapped, expert)
+        if term or trunc:
+            return env, expert, info
+
+
+@pytest.mark.parametrize("task_id,seeds,need", CASES)
+def test_expert_succeeds(task_id, seeds, need):
+    wins = sum(bool(_episode(task_id, s)[2]["is_success"]) for s in seeds)
+    assert wins >= need
+
+
+def test_multi_goals_visits_in_random_order():
+    orders = set()
+    for s in range(4):
+        env, expert, info = _episode("MemoryT/MultiGoals-v0", s)
+        assert info["is_success"]
+        o = env.unwrapped.privileged_info()["order"]
+        orders.add(tuple(int(i) for i in np.argsort(o)))
+    assert len(orders) >= 2
+
+
+def test_swap_uses_the_buffer():
+    seen = []
+    env, expert, info = _episode(
+        "MemoryT/SwapShuffle-v0", 1,
+        lambda u, ex: seen.append(math.dist(u.sim.block_cog(0), u.privileged_info()["buffer_center"])))
+    assert info["is_success"] and min(seen) < 25.0
+
+
+def test_find_track_fails_visibly_and_never_retries():
+    # find seeds where the first track the expert tries is blocked
+    checked = 0
+    for s in range(12):
+        tried_at = {}
+
+        def rec(u, ex):
+            for i, t in enumerate(u.privileged_info()["tried"]):
+                if t and i not in tried_at:
+                    tried_at[i] = u._elapsed
+
+        env, expert, info = _episode("MemoryT/FindTrack-v0", s, rec)
+        assert info["failure"] is None
+        p = env.unwrapped.privileged_info()
+        if expert.order[0] != p["open_track"] and info["is_success"]:
+            # tried the blocked one first, then moved on, and went through the open one
+            assert expert.order[0] in tried_at and p["open_track"] in tried_at
+            assert tried_at[expert.order[0]] < tried_at[p["open_track"]]
+            checked += 1
+    assert checked >= 2
+
+
+def test_expert_is_deterministic():
+    a = _episode("MemoryT/MultiGoals-v0", 2)[0].unwrapped.get_state()
+    b = _episode("MemoryT/MultiGoals-v0", 2)[0].unwrapped.get_state()
+    assert np.array_equal(a, b)
