@@ -1,0 +1,227 @@
+"""Franka Panda kinematics for absolute end-effector actions (pytorch-kinematics).
+
+CAMP acts in a 7-D absolute end-effector space: TCP position and XYZ Euler angles in the robot
+base frame, and the gripper command (``pd_ee_pose`` in ManiSkill). This module converts between
+that space and joint space:
+
+- :meth:`PandaKinematics.fk`: joint positions -> TCP pose (batched);
+- :meth:`PandaKinematics.ik`: TCP pose -> joint positions from a seed configuration (batched,
+  damped least squares on pytorch-kinematics' Jacobian, one seed per target);
+- :meth:`PandaKinematics.ee_actions_from_joint_positions`: a joint-space recording (ManiSkill's
+  ``pd_joint_pos`` motion-planning demos, teleoperation logs) -> the absolute end-effector actions
+  CAMP trains on.
+
+The default model is the Panda's published kinematic chain (joint origins, axes and limits, the
+hand rotated by -45 degrees about the flange axis and the TCP 0.1034 m in front of the hand), the
+same chain as ManiSkill's ``panda_v2``/``panda_v3`` URDFs whose ``panda_hand_tcp`` link is the
+``pd_ee_pose`` end effector. Another URDF (e.g. PyBullet's ``franka_panda/panda.urdf``) can be
+given with its end-effector link name.
+
+Euler angles follow ManiSkill's controller: ``"XYZ"`` in pytorch3d's convention,
+``R = Rx(a) @ Ry(b) @ Rz(c)``; the first angle is returned in ``[0, 2 pi)`` so that a hand pointing
+down (a = pi) does not flip between +pi and -pi.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Union
+
+import numpy as np
+import pytorch_kinematics as pk
+import torch
+
+ArrayLike = Union[np.ndarray, torch.Tensor]
+
+# (name, parent origin xyz, origin rpy, lower, upper) of the seven revolute joints (axis z)
+_PANDA_JOINTS = (
+    ("panda_joint1", (0.0, 0.0, 0.333), (0.0, 0.0, 0.0), -2.8973, 2.8973),
+    ("panda_joint2", (0.0, 0.0, 0.0), (-np.pi / 2, 0.0, 0.0), -1.7628, 1.7628),
+    ("panda_joint3", (0.0, -0.316, 0.0), (np.pi / 2, 0.0, 0.0), -2.8973, 2.8973),
+    ("panda_joint4", (0.0825, 0.0, 0.0), (np.pi / 2, 0.0, 0.0), -3.0718, -0.0698),
+    ("panda_joint5", (-0.0825, 0.384, 0.0), (-np.pi / 2, 0.0, 0.0), -2.8973, 2.8973),
+    ("panda_joint6", (0.0, 0.0, 0.0), (np.pi / 2, 0.0, 0.0), -0.0175, 3.7525),
+    ("panda_joint7", (0.088, 0.0, 0.0), (np.pi / 2, 0.0, 0.0), -2.8973, 2.8973),
+)
+_FLANGE = 0.107  # panda_link7 -> panda_link8
+_HAND_YAW = -np.pi / 4  # panda_link8 -> panda_hand
+_TCP = 0.1034  # panda_hand -> panda_hand_tcp
+
+
+def panda_urdf() -> str:
+    """A kinematics-only URDF of the Panda arm up to ``panda_hand_tcp`` (no meshes, no fingers)."""
+    links = ["panda_link0"] + [f"panda_link{i}" for i in range(1, 9)] + ["panda_hand", "panda_hand_tcp"]
+    parts = ['<?xml version="1.0"?>', '<robot name="panda">']
+    parts += [f'  <link name="{n}"/>' for n in links]
+    for i, (name, xyz, rpy, lo, hi) in enumerate(_PANDA_JOINTS):
+        parts.append(
+            f'  <joint name="{name}" type="revolute"><parent link="panda_link{i}"/><child link="panda_link{i + 1}"/>'
+            f'<origin xyz="{xyz[0]} {xyz[1]} {xyz[2]}" rpy="{rpy[0]} {rpy[1]} {rpy[2]}"/><axis xyz="0 0 1"/>'
+            f'<limit lower="{lo}" upper="{hi}" effort="87" velocity="2.6"/></joint>'
+        )
+    parts.append(f'  <joint name="panda_joint8" type="fixed"><parent link="panda_link7"/><child link="panda_link8"/>'
+                 f'<origin xyz="0 0 {_FLANGE}" rpy="0 0 0"/></joint>')
+    parts.append(f'  <joint name="panda_hand_joint" type="fixed"><parent link="panda_link8"/><child link="panda_hand"/>'
+                 f'<origin xyz="0 0 0" rpy="0 0 {_HAND_YAW}"/></joint>')
+    parts.append(f'  <joint name="panda_hand_tcp_joint" type="fixed"><parent link="panda_hand"/>'
+                 f'<child link="panda_hand_tcp"/><origin xyz="0 0 {_TCP}" rpy="0 0 0"/></joint>')
+    parts.append("</robot>")
+    return "\n".join(parts)
+
+
+def matrix_to_euler_xyz(rot: torch.Tensor) -> torch.Tensor:
+    """Rotation matrices (..., 3, 3) -> XYZ Euler angles (..., 3), first angle in ``[0, 2 pi)``."""
+    e = pk.matrix_to_euler_angles(rot, "XYZ")
+    return torch.cat([torch.remainder(e[..., :1], 2 * np.pi), e[..., 1:]], dim=-1)
+
+
+def euler_xyz_to_matrix(euler: torch.Tensor) -> torch.Tensor:
+    """XYZ Euler angles (..., 3) -> rotation matrices (..., 3, 3) (ManiSkill's ``pd_ee_pose`` convention)."""
+    return pk.euler_angles_to_matrix(euler, "XYZ")
+
+
+class PandaKinematics:
+    """Forward and inverse kinematics of the Panda arm's TCP in the robot base frame.
+
+    Parameters
+    ----------
+    urdf : path to, or text of, a URDF; ``None`` uses :func:`panda_urdf`.
+    ee_link : end-effector link of that URDF.
+    dtype, device : torch dtype and device of the computations.
+
+    Inputs may be numpy arrays or torch tensors with any leading batch shape; outputs have the
+    input's type (numpy in, numpy out).
+    """
+
+    def __init__(self, urdf: str | Path | None = None, ee_link: str = "panda_hand_tcp",
+                 dtype: torch.dtype = torch.float64, device: str = "cpu"):
+        if urdf is None:
+            text = panda_urdf()
+        elif isinstance(urdf, Path) or (isinstance(urdf, str) and not urdf.lstrip().startswith("<")):
+            text = Path(urdf).read_text()
+        else:
+            text = urdf
+        self.dtype, self.device = dtype, torch.device(device)
+        self.chain = pk.build_serial_chain_from_urdf(text.encode(), ee_link).to(dtype=dtype, device=self.device)
+        self.joint_names = self.chain.get_joint_parameter_names()
+        lim = self.chain.get_joint_limits()
+        self.lower = torch.as_tensor(lim[0], dtype=dtype, device=self.device)
+        self.upper = torch.as_tensor(lim[1], dtype=dtype, device=self.device)
+
+    @property
+    def n_joints(self) -> int:
+        """Number of actuated joints of the chain (7 for the Panda arm)."""
+        return len(self.joint_names)
+
+    # -------------------------------------------------------------------- helpers
+    def _in(self, x: ArrayLike) -> tuple[torch.Tensor, bool]:
+        is_np = not isinstance(x, torch.Tensor)
+        return torch.as_tensor(np.asarray(x) if is_np else x, dtype=self.dtype, device=self.device), is_np
+
+    @staticmethod
+    def _out(x: torch.Tensor, is_np: bool) -> ArrayLike:
+        return x.detach().cpu().numpy() if is_np else x
+
+    def _check_q(self, q: torch.Tensor) -> None:
+        if q.shape[-1] != self.n_joints:
+            raise ValueError(f"joint positions must have {self.n_joints} entries in the last axis "
+                             f"({', '.join(self.joint_names)}); got shape {tuple(q.shape)}. "
+                             f"Drop the finger joints of a 9-D Panda qpos first: qpos[..., :7]")
+
+    def _fk_matrix(self, q: torch.Tensor) -> torch.Tensor:
+        shape = q.shape[:-1]
+        m = self.chain.forward_kinematics(q.reshape(-1, self.n_joints)).get_matrix()
+        return m.reshape(*shape, 4, 4)
+
+    # -------------------------------------------------------------------- forward kinematics
+    def fk_matrix(self, qpos: ArrayLike) -> ArrayLike:
+        """Joint positions (..., 7) -> TCP homogeneous transforms (..., 4, 4) in the base frame."""
+        q, is_np = self._in(qpos)
+        self._check_q(q)
+        return self._out(self._fk_matrix(q), is_np)
+
+    def fk(self, qpos: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
+        """Joint positions (..., 7) -> TCP position (..., 3) and quaternion ``(w, x, y, z)`` (..., 4)."""
+        q, is_np = self._in(qpos)
+        self._check_q(q)
+        m = self._fk_matrix(q)
+        quat = pk.matrix_to_quaternion(m[..., :3, :3])
+        quat = quat * torch.where(quat[..., :1] < 0, -1.0, 1.0)  # one hemisphere: w >= 0
+        return self._out(m[..., :3, 3], is_np), self._out(quat, is_np)
+
+    def fk_euler(self, qpos: ArrayLike) -> ArrayLike:
+        """Joint positions (..., 7) -> TCP pose (..., 6): position and XYZ Euler angles."""
+        q, is_np = self._in(qpos)
+        self._check_q(q)
+        m = self._fk_matrix(q)
+        return self._out(torch.cat([m[..., :3, 3], matrix_to_euler_xyz(m[..., :3, :3])], dim=-1), is_np)
+
+    def ee_actions_from_joint_positions(self, qpos: ArrayLike, gripper: ArrayLike) -> ArrayLike:
+        """A joint-space recording -> absolute end-effector actions ``[x, y, z, rx, ry, rz, gripper]``.
+
+        Parameters
+        ----------
+        qpos : (T, 7) arm joint targets (a ``pd_joint_pos`` action's first 7 entries) or positions.
+        gripper : (T,) gripper command, passed through: ManiSkill's Panda gripper controller is the
+            same in ``pd_joint_pos`` and ``pd_ee_pose`` (1 open, -1 closed).
+        """
+        pose = self.fk_euler(qpos)
+        g = np.asarray(gripper) if isinstance(pose, np.ndarray) else torch.as_tensor(gripper, dtype=pose.dtype)
+        if isinstance(pose, np.ndarray):
+            return np.concatenate([pose, g.reshape(*pose.shape[:-1], 1)], axis=-1).astype(np.float32)
+        return torch.cat([pose, g.reshape(*pose.shape[:-1], 1)], dim=-1)
+
+    # -------------------------------------------------------------------- inverse kinematics
+    def ik(self, pos: ArrayLike, rot: ArrayLike, q_seed: ArrayLike, max_iters: int = 100,
+           damping: float = 1e-3, pos_tol: float = 1e-5, rot_tol: float = 1e-4,
+           max_step: float = 0.2) -> tuple[ArrayLike, ArrayLike]:
+        """TCP targets -> joint positions, by damped least squares from ``q_seed``.
+
+        Parameters
+        ----------
+        pos : (..., 3) target TCP positions (base frame).
+        rot : (..., 3) XYZ Euler angles, (..., 4) quaternions ``(w, x, y, z)`` or (..., 3, 3) matrices.
+        q_seed : (..., 7) start configuration per target (e.g. the current joints), or (7,) for all.
+        max_iters, damping, pos_tol, rot_tol : solver settings; iteration stops once every target
+            is within ``pos_tol`` metres and ``rot_tol`` radians.
+        max_step : largest joint change per iteration (radians), which keeps the solution on the
+            seed's branch.
+
+        Returns
+        -------
+        q : (..., 7) joint positions within the joint limits.
+        converged : (...,) bool, whether each target was reached within the tolerances.
+        """
+        p, is_np = self._in(pos)
+        r, _ = self._in(rot)
+        if r.shape[-1] == 3 and r.shape[-2:] != (3, 3):
+            r = euler_xyz_to_matrix(r)
+        elif r.shape[-1] == 4:
+            r = pk.quaternion_to_matrix(r / r.norm(dim=-1, keepdim=True))
+        shape = p.shape[:-1]
+        p, r = p.reshape(-1, 3), r.reshape(-1, 3, 3)
+        q, _ = self._in(q_seed)
+        self._check_q(q)
+        q = q.reshape(-1, self.n_joints).expand(p.shape[0], -1).clone()
+        eye = torch.eye(6, dtype=self.dtype, device=self.device)
+        for _ in range(max_iters):
+            err = self._pose_error(q, p, r)
+            done = (err[:, :3].norm(dim=-1) < pos_tol) & (err[:, 3:].norm(dim=-1) < rot_tol)
+            if bool(done.all()):
+                break
+            jac = self.chain.jacobian(q)  # (B, 6, 7): linear rows, then angular, base frame
+            jjt = jac @ jac.transpose(1, 2) + (damping ** 2) * eye
+            dq = (jac.transpose(1, 2) @ torch.linalg.solve(jjt, err.unsqueeze(-1))).squeeze(-1)
+            dq = dq * torch.clamp(max_step / dq.abs().amax(dim=-1, keepdim=True).clamp_min(1e-12), max=1.0)
+            dq = torch.where(done.unsqueeze(-1), torch.zeros_like(dq), dq)
+            q = torch.minimum(torch.maximum(q + dq, self.lower), self.upper)
+        err = self._pose_error(q, p, r)
+        conv = (err[:, :3].norm(dim=-1) < pos_tol * 10) & (err[:, 3:].norm(dim=-1) < rot_tol * 10)
+        return self._out(q.reshape(*shape, self.n_joints), is_np), self._out(conv.reshape(shape), is_np)
+
+    def _pose_error(self, q: torch.Tensor, p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+        m = self.chain.forward_kinematics(q).get_matrix()
+        dp = p - m[:, :3, 3]
+        # rotation error as the axis-angle vector of R_target R_current^T (base frame)
+        dr = pk.matrix_to_axis_angle(r @ m[:, :3, :3].transpose(1, 2))
+        return torch.cat([dp, dr], dim=-1)
