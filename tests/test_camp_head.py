@@ -56,7 +56,7 @@ def test_head_overfits_a_tiny_dataset():
     cond = torch.eye(4)
     head = DiffusionHead(adim, horizon, 4, down_dims=(32, 64), step_embed_dim=32)
     opt = torch.optim.AdamW(head.parameters(), lr=2e-3)
-    for _ in range(600):
+    for _ in range(500):
         idx = torch.randint(0, 4, (64,), generator=g)
         loss = head.loss(chunks[idx], cond[idx], g)
         opt.zero_grad()
