@@ -47,3 +47,15 @@ def test_train_refuses_demos_of_another_task(tmp_path):
     res = CliRunner().invoke(cli, ["train", "--task", "Synthetic/Cue-v0", "--demos", str(demos),
                                    "--out", str(tmp_path / "runs"), "--method", "act2"])
     assert res.exit_code != 0 and "unknown method" in res.output
+
+
+def test_policy_io_loads_a_saved_folder(tmp_path):
+    from camp.policy_io import load_policy
+    from camp import CAMP
+
+    est = CAMP(preset="smoke", seed=0, verbose=False, pretrain_steps=3, warmup_steps=2,
+               finetune_steps=2).fit(cue_dataset(4, 16))
+    est.save(tmp_path / "m")
+    pol = load_policy(tmp_path / "m")
+    obs = {"state": np.zeros(2, np.float32)}
+    np.testing.assert_array_equal(pol.act(obs), est.as_policy().act(obs))
