@@ -21,13 +21,15 @@ from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.0"
 
-#: Registered ids with their entry points and episode limits (steps of 0.1 s).
+#: Registered ids with their entry points and episode limits (steps of 0.1 s). The memory tasks'
+#: limits are about 1.3x the longest successful expert episode seen on seeds 0..99
+#: (scripts/measure_experts.py), to keep episodes (and CPU training cost) short.
 _SPECS = {
     "MemoryT/PushT-v0": ("pusht_tasks.push_t:PushTEnv", 300),
-    "MemoryT/MultiGoals-v0": ("pusht_tasks.multi_goals:MultiGoalsEnv", 450),
-    "MemoryT/SwapDirect-v0": ("pusht_tasks.swap_direct:SwapDirectEnv", 500),
-    "MemoryT/SwapShuffle-v0": ("pusht_tasks.swap_shuffle:SwapShuffleEnv", 500),
-    "MemoryT/FindTrack-v0": ("pusht_tasks.find_track:FindTrackEnv", 500),
+    "MemoryT/MultiGoals-v0": ("pusht_tasks.multi_goals:MultiGoalsEnv", 250),
+    "MemoryT/SwapDirect-v0": ("pusht_tasks.swap_direct:SwapDirectEnv", 300),
+    "MemoryT/SwapShuffle-v0": ("pusht_tasks.swap_shuffle:SwapShuffleEnv", 300),
+    "MemoryT/FindTrack-v0": ("pusht_tasks.find_track:FindTrackEnv", 450),
 }
 TASK_IDS: tuple[str, ...] = tuple(_SPECS)
 

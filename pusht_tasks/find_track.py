@@ -68,7 +68,7 @@ class FindTrackEnv(MemoryTEnv):
         Open track ~ U{0, 1, 2}; T centre of gravity x ~ U(140, 372), y ~ U(398, 420), angle ~
         U(-pi, pi); pusher uniform in [40, 472] x [320, 490], clear of the T.
     Version
-        v0: 500 steps (TimeLimit).
+        v0: 450 steps (TimeLimit).
     """
 
     def __init__(self, *args, **kwargs):

@@ -46,7 +46,7 @@ class MultiGoalsEnv(MemoryTEnv):
         T centre of gravity ~ U([150, 362]^2), at least 110 px from every region centre; angle ~
         U(-pi, pi); pusher uniform in [40, 472]^2, clear of the T.
     Version
-        v0: 450 steps (TimeLimit).
+        v0: 250 steps (TimeLimit).
     """
 
     def _scene_description(self) -> Scene:

@@ -49,7 +49,7 @@ class SwapDirectEnv(MemoryTEnv):
         Slot centres: nominal ``(140, 340)`` / ``(372, 340)`` +- U(25) px per axis; block angles
         U(-0.2, 0.2); pusher uniform in the workspace, clear of both blocks. Red starts left.
     Version
-        v0: 500 steps (TimeLimit).
+        v0: 300 steps (TimeLimit).
     """
 
     n_blocks = 2

@@ -33,7 +33,7 @@ class SwapShuffleEnv(SwapDirectEnv):
     Randomization
         As Swap-Direct, plus the red block's starting side ~ U{left, right}.
     Version
-        v0: 500 steps (TimeLimit).
+        v0: 300 steps (TimeLimit).
     """
 
     shuffle = True

@@ -46,6 +46,7 @@ def run_task(task_id: str, seeds, quiet: bool = False) -> dict:
     return {"task": task_id, "episodes": len(ok), "successes": int(sum(ok)),
             "success_rate": float(np.mean(ok)), "failures": dict(failures),
             "mean_success_length": float(np.mean(lengths)) if lengths else None,
+            "max_success_length": int(max(lengths)) if lengths else None,
             "max_episode_steps": env.spec.max_episode_steps,
             "seconds": time.perf_counter() - t0}
 
@@ -60,10 +61,11 @@ def main() -> None:
     args = p.parse_args()
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     rows = [run_task(t, seeds, args.quiet) for t in args.tasks]
-    print("| task | success | failures | mean length (success) | limit | time |")
+    print("| task | success | failures | mean / max length (success) | limit | time |")
     print("|---|---|---|---|---|---|")
     for r in rows:
-        ml = f"{r['mean_success_length']:.0f}" if r["mean_success_length"] else "-"
+        ml = (f"{r['mean_success_length']:.0f} / {r['max_success_length']}"
+              if r["mean_success_length"] else "-")
         print(f"| {r['task']} | {r['successes']}/{r['episodes']} ({100 * r['success_rate']:.0f}%) "
               f"| {r['failures'] or '-'} | {ml} | {r['max_episode_steps']} | {r['seconds']:.0f} s |")
     if args.out:

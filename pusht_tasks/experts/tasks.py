@@ -73,6 +73,11 @@ class _Expert:
     def _cost(self, block, target):
         return cog_distance_cost(block, target)
 
+    def _plan_kwargs(self, distance: float) -> dict:
+        """Sampling settings for the planner at this distance to the sub-goal."""
+        speeds = (4.0, 8.0, 14.0) if distance < 60 else (8.0, 14.0, 22.0)
+        return {"speeds": speeds}
+
     def act(self, obs, info) -> np.ndarray:
         """Next pusher target for the current env state."""
         u = self.env
@@ -89,9 +94,8 @@ class _Expert:
             cx, cy = u.sim.block_cog(block)
             d = math.hypot(target[0] - cx, target[1] - cy)
             goal_dir = math.atan2(target[1] - cy, target[0] - cx)
-            speeds = (4.0, 8.0, 14.0) if d < 60 else (8.0, 14.0, 22.0)
             acts, _ = self.planner.plan(state, block, goal_dir, self._cost(block, target),
-                                        speeds=speeds)
+                                        **self._plan_kwargs(d))
             self._queue = list(acts)
         return np.array(self._queue.pop(0), dtype=np.float32)
 
@@ -280,6 +284,18 @@ class PushTExpert(_Expert):
     def _subgoal(self):
         gx, gy = tee_cog(*PUSHT_GOAL_POSE)
         return 0, (gx, gy), "goal"
+
+    def _plan_kwargs(self, distance: float) -> dict:
+        u = self.env
+        x, y, a = u.sim.block_pose(0)
+        da = abs((a - PUSHT_GOAL_POSE[2] + math.pi) % (2 * math.pi) - math.pi)
+        if distance + 60.0 * da < 40.0:
+            # fine alignment: many small pushes from every side, offsets to turn the T
+            return {"n_samples": 64, "speeds": (2.0, 4.0, 8.0), "pushes": (2, 3, 5),
+                    "spread": math.pi, "offsets": (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0),
+                    "time_cost": 0.05}
+        return {"n_samples": 48, "speeds": (6.0, 12.0, 20.0),
+                "offsets": (-45.0, -25.0, -10.0, 0.0, 10.0, 25.0, 45.0)}
 
     def _cost(self, block, target):
         goal = PUSHT_GOAL_POSE
