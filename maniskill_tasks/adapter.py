@@ -187,6 +187,11 @@ class ManiSkillAdapter(gym.Env):
         }
 
     @property
+    def control_mode(self) -> str:
+        """ManiSkill control mode of the actions (``"pd_ee_pose"``), for trajectory files."""
+        return str(self.base_env.control_mode)
+
+    @property
     def control_freq(self) -> int:
         """Actions per simulated second."""
         return int(self.base_env.control_freq)

@@ -243,6 +243,7 @@ def test_recording_env_info_makes_the_same_env():
     info = env.unwrapped.recording_env_info()
     assert info["env_id"] == "MemoryManip/OpenDoor-v0" and info["max_episode_steps"] == env.max_episode_steps
     assert info["env_kwargs"]["control_mode"] == "pd_ee_pose" and info["env_kwargs"]["sim_backend"] == "physx_cpu"
+    assert env.unwrapped.control_mode == "pd_ee_pose" and env.spec.id == "MemoryManip/OpenDoor-v0"
     raw = gym.make(info["env_id"], **info["env_kwargs"]).unwrapped
     raw.reset(seed=9)
     env.reset(seed=9)
