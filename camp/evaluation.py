@@ -84,7 +84,10 @@ def _as_rollout_policy(policy: Any) -> Any:
     if isinstance(policy, (str, Path)):
         from camp.estimator import load
 
-        policy = load(policy)
+        path = Path(policy)
+        if not (path / "meta.json").exists() and (path / "checkpoint" / "meta.json").exists():
+            path = path / "checkpoint"  # a run folder of `camp-cli train`
+        policy = load(path)
     if hasattr(policy, "as_policy"):
         return policy.as_policy()
     if not (hasattr(policy, "reset") and hasattr(policy, "act")):

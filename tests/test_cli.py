@@ -1,0 +1,84 @@
+"""camp-cli end to end on real simulators: collect -> replay (exact) -> train -> eval."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from camp.data import load_dataset, read_meta
+from cli.main import cli
+
+TASK = "MemoryT/MultiGoals-v0"
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demos") / "multigoals.h5"
+    res = CliRunner().invoke(cli, ["collect", "--task", TASK, "--episodes", "2", "--seed", "3",
+                                   "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_collect_writes_the_dataset_format(demos):
+    meta = read_meta(demos)
+    assert meta["env_info"]["env_id"] == TASK
+    assert meta["expert"]["successes"] == 2 and meta["expert"]["attempts"] >= 2
+    seeds = [e["episode_seed"] for e in meta["episodes"]]
+    assert len(seeds) == 2 and all(s >= 3 for s in seeds) and len(set(seeds)) == 2
+    ds = load_dataset(demos, load_env_states=True)
+    ep = ds[0]
+    assert ep.success and ep.actions.shape[1] == 2
+    assert ep.obs["state"].shape[0] == ep.length + 1 == ep.env_states.shape[0]
+
+
+def test_replay_is_exact_and_writes_a_video(demos, tmp_path):
+    video = tmp_path / "ep1.mp4"
+    res = CliRunner().invoke(cli, ["replay", "--demos", str(demos), "--episode", "1",
+                                   "--video", str(video)])
+    assert res.exit_code == 0, res.output
+    assert "replay exact" in res.output and "success True" in res.output
+    assert video.stat().st_size > 1000
+    import imageio.v2 as imageio
+
+    frames = imageio.mimread(video, memtest=False)
+    assert len(frames) == load_dataset(demos)[1].length + 1
+
+
+def test_replay_detects_a_tampered_recording(demos, tmp_path):
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(demos.read_bytes())
+    bad.with_suffix(".json").write_text(demos.with_suffix(".json").read_text())
+    with h5py.File(bad, "a") as f:
+        f["traj_0/actions"][5] = f["traj_0/actions"][5] + np.float32(40.0)
+    res = CliRunner().invoke(cli, ["replay", "--demos", str(bad), "--episode", "0"])
+    assert res.exit_code == 1
+    assert "DIVERGED at step 6" in res.output
+
+
+def test_collect_rejects_an_unknown_task(tmp_path):
+    res = CliRunner().invoke(cli, ["collect", "--task", "MemoryT/Nope-v0", "--episodes", "1",
+                                   "--out", str(tmp_path / "x.h5")])
+    assert res.exit_code != 0 and "unknown task id" in res.output
+
+
+def test_train_and_eval_a_smoke_policy(demos, tmp_path):
+    runner = CliRunner()
+    model = tmp_path / "model"
+    res = runner.invoke(cli, ["train", "--task", TASK, "--demos", str(demos), "--method", "camp",
+                              "--preset", "smoke", "--out", str(model)])
+    assert res.exit_code == 0, res.output
+    (run,) = model.iterdir()  # one run folder, {task}__{method}__{seed}__{time}
+    assert (run / "checkpoint" / "meta.json").exists()
+    out = tmp_path / "results.json"
+    res = runner.invoke(cli, ["eval", "--task", TASK, "--policy", str(run), "--episodes", "2",
+                              "--seed", "0", "--out", str(out), "--demos", str(demos), "--quiet"])
+    assert res.exit_code == 0, res.output
+    r = json.loads(out.read_text())
+    assert 0.0 <= r["success_rate"] <= 1.0 and len(r["ci95"]) == 2
+    assert [e["seed"] for e in r["episodes"]] == [1_000_000, 1_000_001]
+    assert all(e["steps"] > 0 for e in r["episodes"])
