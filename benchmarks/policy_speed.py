@@ -5,7 +5,8 @@ Prints, for a ``state`` policy of the chosen preset (Push-T-sized: 5-D state, 2-
 mean):
 
 * the per-step memory update (encode + one LSTM step + VQ + code MLP),
-* one action chunk (16 DDIM steps of the head, batch 1),
+* one action chunk (16 DDIM steps of the head, batch 1; traced U-Net as ``predict`` uses it on
+  CPU, and eager for comparison),
 * the amortized cost per env step of ``predict`` (memory every step, a chunk every
   ``n_action_steps`` steps), and what share of a 10 Hz control period that is,
 * that CAMP's per-step cost does not grow with the episode (measured at steps 10 and 1000),
@@ -75,7 +76,9 @@ def inference(est: CAMP, length: int, repeat: int) -> dict[str, float]:
         code, _, _ = net.memory_code(h)
         cond = net.condition(feats[:, None], code)
         noise = torch.randn(1, est.config_["horizon"], 2)
-        out["chunk_ms"] = 1e3 * _time(lambda: net.head.sample(cond, noise), repeat)
+        out["chunk_eager_ms"] = 1e3 * _time(lambda: net.head.sample(cond, noise), repeat)
+        fast = est._head_forward()  # what predict uses on CPU (traced U-Net)
+        out["chunk_ms"] = 1e3 * _time(lambda: net.head.sample(cond, noise, fast), repeat)
 
     # amortized predict (the real inference path, numpy in and out), at steps ~10 and ~1000
     def per_step_at(t_start: int, n: int) -> float:
@@ -167,7 +170,8 @@ def main() -> None:
     inf = inference(est, args.length, args.repeat)
     period_ms = 100.0  # 10 Hz
     print(f"memory step:                 {inf['memory_step_ms']:.3f} ms")
-    print(f"action chunk (DDIM):         {inf['chunk_ms']:.2f} ms")
+    print(f"action chunk (DDIM):         {inf['chunk_ms']:.2f} ms "
+          f"(eager, untraced: {inf['chunk_eager_ms']:.2f} ms)")
     print(f"predict, per env step @10:   {inf['predict_ms_per_step_at_10']:.2f} ms "
           f"({100 * inf['predict_ms_per_step_at_10'] / period_ms:.1f}% of a 10 Hz period)")
     print(f"predict, per env step @1000: {inf['predict_ms_per_step_at_1000']:.2f} ms")

@@ -31,6 +31,7 @@ import datetime as _dt
 import inspect
 import json
 import platform
+import warnings
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -425,6 +426,19 @@ class CAMP:
     # --- inference -------------------------------------------------------------------------------
     def _init_inference(self) -> None:
         self._noise_gen = torch.Generator().manual_seed(int(self.seed) + 1)
+        self._fast_head = None  # traced on first use (after fit/load the weights are final)
+
+    def _head_forward(self):
+        """The traced U-Net forward on CPU (batch-1 inference is dominated by per-op overhead),
+        eager elsewhere or when tracing fails."""
+        if self._fast_head is None:
+            self._fast_head = False
+            if self.device_.type == "cpu":
+                try:
+                    self._fast_head = self.model_.head.traced_forward()
+                except Exception as e:  # tracing is an optimisation: fall back to eager
+                    warnings.warn(f"tracing the diffusion head failed ({e}); using eager mode")
+        return self._fast_head or None
 
     def _obs_tensors(self, obs: Any) -> tuple[torch.Tensor, dict[str, torch.Tensor], int, bool]:
         spec = self.spec_
@@ -567,7 +581,8 @@ class CAMP:
             if len(need):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if code is None else code[rows])
-                chunk = net.head.sample(cond, self._noise(need, t, deterministic))
+                chunk = net.head.sample(cond, self._noise(need, t, deterministic),
+                                        self._head_forward())
                 raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
                 state["queue_len"][need] = cfg["n_action_steps"]
@@ -675,6 +690,7 @@ class CAMP:
         # the inference generator is not picklable on every torch; recreate it on unpickle
         d = dict(self.__dict__)
         d.pop("_noise_gen", None)
+        d.pop("_fast_head", None)
         return d
 
     def __setstate__(self, d: dict) -> None:

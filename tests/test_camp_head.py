@@ -71,3 +71,13 @@ def test_head_overfits_a_tiny_dataset():
     assert torch.equal(dist.argmin(1), torch.arange(4).repeat(4))
     # the four chunks differ by far more than that
     assert float((chunks[0] - chunks[1]).abs().mean()) > 0.5
+
+
+def test_traced_sampling_equals_eager_for_any_batch():
+    torch.manual_seed(0)
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32, 64), step_embed_dim=16).eval()
+    fast = head.traced_forward()
+    for b in (1, 3):
+        cond, noise = torch.randn(b, 5), torch.randn(b, 8, 2)
+        torch.testing.assert_close(head.sample(cond, noise, fast), head.sample(cond, noise),
+                                   atol=1e-5, rtol=1e-4)
