@@ -1,13 +1,15 @@
 #!/usr/bin/env bash
-# The README's main job, end to end on a fresh machine: set up, collect a few expert
-# demonstrations of a memory task, replay one through the simulator (checking it is exact) to a video.
+# The README's main job, end to end on a fresh machine: set up; collect expert demonstrations of a
+# memory task; train CAMP and the memoryless Diffusion Policy (preset "smoke"); evaluate both;
+# print the table; replay one demonstration through the simulator (checked exact) to a video.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 OUT="${CAMP_OUT:-out/quickstart}"
 TASK="${CAMP_TASK:-MemoryT/MultiGoals-v0}"
-mkdir -p "$OUT"
+PRESET="${CAMP_PRESET:-smoke}"
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-2}"
-.venv/bin/camp-cli collect --task "$TASK" --episodes 5 --seed 0 --out "$OUT/demos.h5"
-.venv/bin/camp-cli replay --demos "$OUT/demos.h5" --episode 0 --video "$OUT/episode0.mp4"
-echo "done: demonstrations in $OUT/demos.h5, video in $OUT/episode0.mp4"
+.venv/bin/camp-cli bench --suite memory-t --preset "$PRESET" --task "$TASK" --out "$OUT"
+demos="$(ls "$OUT"/demos/*.h5 | head -1)"
+.venv/bin/camp-cli replay --demos "$demos" --episode 0 --video "$OUT/replay.mp4"
+echo "done: table in $OUT/summary.md, plot $OUT/summary.png, rollout videos in $OUT/videos/, replay $OUT/replay.mp4"
