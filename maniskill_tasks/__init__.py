@@ -8,6 +8,7 @@ id                        memory for                          hidden variable
 MemoryManip/FindSoda-v0   learning from failure               drawer holding the soda
 MemoryManip/OpenDoor-v0   learning from failure (short)       the unlocked door
 MemoryManip/BlockSwap-v0  task progress                       initial block assignment
+MemoryManip/UncoverBlocks learning from failure               cover hiding the block
 ========================  ==================================  ==========================
 
 Use :func:`make_env` for the numpy/Gymnasium view (what ``check_env``, the experts, the CLI and
@@ -19,7 +20,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from maniskill_tasks import block_swap, find_soda, open_door  # noqa: F401  (register the tasks)
+from maniskill_tasks import (  # noqa: F401  (register the tasks)
+    block_swap, button_lightbulb, find_soda, open_door, probe_insert, uncover_blocks,
+)
 from maniskill_tasks.adapter import ManiSkillAdapter
 from maniskill_tasks.experts import WaypointExpert
 
@@ -27,6 +30,9 @@ TASK_IDS: tuple[str, ...] = (
     "MemoryManip/FindSoda-v0",
     "MemoryManip/OpenDoor-v0",
     "MemoryManip/BlockSwap-v0",
+    "MemoryManip/UncoverBlocks-v0",
+    "MemoryManip/ButtonLightbulb-v0",
+    "MemoryManip/ProbeInsert-v0",
 )
 
 

@@ -8,7 +8,8 @@ from gymnasium.utils.env_checker import check_env
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
 
-TASKS = list(maniskill_tasks.TASK_IDS)
+# part 1's tasks; part 2's are tested in test_maniskill_tasks_part2.py
+TASKS = ["MemoryManip/FindSoda-v0", "MemoryManip/OpenDoor-v0", "MemoryManip/BlockSwap-v0"]
 HIDDEN_OPTION = {
     "MemoryManip/FindSoda-v0": ("soda", [0, 1, 2]),
     "MemoryManip/OpenDoor-v0": ("unlocked", [0, 1, 2]),
@@ -51,8 +52,8 @@ def flat_state(state):
 def test_ids_registered_and_namespaced():
     import gymnasium as gym
 
-    assert TASKS == ["MemoryManip/FindSoda-v0", "MemoryManip/OpenDoor-v0", "MemoryManip/BlockSwap-v0"]
-    for t in TASKS:
+    assert list(maniskill_tasks.TASK_IDS[:3]) == TASKS
+    for t in maniskill_tasks.TASK_IDS:
         assert gym.spec(t).namespace == "MemoryManip"
     with pytest.raises(KeyError, match="known"):
         maniskill_tasks.make_env("MemoryManip/Nope-v0")

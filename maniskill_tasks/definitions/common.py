@@ -136,6 +136,10 @@ class Waypoint:
         and go on with the plan.
     hold : steps to keep commanding this waypoint after reaching it (to let the gripper close).
     label : what this waypoint is for (shown in logs and tests).
+    max_lag : guarded move: while the commanded target is more than this many metres ahead of the
+        measured TCP (something stops the hand), the target stops advancing, and the waypoint
+        ends once ``max_steps`` have passed. This bounds the force of a push against an obstacle
+        (a peg on a hole's floor). ``None``: no guard.
     """
 
     pos: np.ndarray
@@ -146,6 +150,7 @@ class Waypoint:
     max_steps: int = 80
     hold: int = 0
     label: str = ""
+    max_lag: float | None = None
 
 
 @dataclass
@@ -184,7 +189,9 @@ class WaypointFollower:
             self._cmd_euler = np.asarray(tcp_euler, dtype=np.float64).copy()
         wp = self.current
         if not self.done:
-            self._cmd_pos = _move_towards(self._cmd_pos, wp.pos, wp.speed)
+            blocked = wp.max_lag is not None and np.linalg.norm(self._cmd_pos - tcp_pos) > wp.max_lag
+            if not blocked:
+                self._cmd_pos = _move_towards(self._cmd_pos, wp.pos, wp.speed)
             # angles: shortest way round, so a target of -pi and a current of +pi do not spin
             d = np.angle(np.exp(1j * (np.asarray(wp.euler) - self._cmd_euler)))
             self._cmd_euler = self._cmd_euler + np.clip(d, -self.rot_speed, self.rot_speed)
@@ -196,6 +203,11 @@ class WaypointFollower:
                     self.index += 1
                     self._steps = 0
                     self._held = 0
+            elif blocked and self._steps >= wp.max_steps:
+                # a guarded move that felt a stop: this is as far as it goes
+                self.index += 1
+                self._steps = 0
+                self._held = 0
             elif self._steps >= wp.max_steps + 40:
                 # unreachable even for the commanded target: move on rather than stall forever
                 self.index += 1
