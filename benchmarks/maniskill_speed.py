@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/maniskill_speed.py [--state-steps 300] [--rgb-steps 40] [--collect 100] [--out speed.json]
+    python benchmarks/maniskill_speed.py [--state-steps 300] [--rgb-steps 40] [--collect 100] [--task ID ...] [--out speed.json]
 
 Every env is made the same way (``physx_cpu``, ``sapien_cpu`` rendering, ``pd_ee_pose``, the
 Panda with its wrist camera, so ``rgb`` renders two 128x128 cameras everywhere) and stepped with
@@ -63,8 +63,9 @@ def steps_per_second(env_id: str, obs_mode: str, steps: int, adapter: bool, seed
 @click.option("--state-steps", default=300, show_default=True)
 @click.option("--rgb-steps", default=40, show_default=True)
 @click.option("--collect", "collect_n", default=100, show_default=True, help="demos per task to time (0: skip)")
+@click.option("--task", "tasks", multiple=True, help="task id(s) to measure; default: all of maniskill_tasks.TASK_IDS")
 @click.option("--out", type=click.Path(dir_okay=False), default=None)
-def main(state_steps: int, rgb_steps: int, collect_n: int, out: str | None) -> None:
+def main(state_steps: int, rgb_steps: int, collect_n: int, tasks: tuple, out: str | None) -> None:
     """Measure and print the table."""
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     import torch
@@ -72,11 +73,12 @@ def main(state_steps: int, rgb_steps: int, collect_n: int, out: str | None) -> N
     torch.set_num_threads(1)
     import maniskill_tasks
 
+    task_ids = tuple(tasks) or maniskill_tasks.TASK_IDS
     rows = []
     for mode, n in (("state", state_steps), ("rgb", rgb_steps)):
         stock = steps_per_second(STOCK, mode, n, adapter=False)
         rows.append({"task": STOCK, "mode": mode, "raw_steps_per_s": stock, "adapter_steps_per_s": None})
-        for t in maniskill_tasks.TASK_IDS:
+        for t in task_ids:
             raw = steps_per_second(t, mode, n, adapter=False)
             ad = steps_per_second(t, mode, n, adapter=True)
             rows.append({"task": t, "mode": mode, "raw_steps_per_s": raw, "adapter_steps_per_s": ad,
@@ -90,7 +92,7 @@ def main(state_steps: int, rgb_steps: int, collect_n: int, out: str | None) -> N
     if collect_n:
         from camp.demos import collect_demonstrations
 
-        for t in maniskill_tasks.TASK_IDS:
+        for t in task_ids:
             with tempfile.TemporaryDirectory() as d:
                 t0 = time.perf_counter()
                 s = collect_demonstrations(t, collect_n, 0, os.path.join(d, "demos.h5"), progress=False)

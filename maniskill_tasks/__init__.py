@@ -2,14 +2,16 @@
 
 Importing the package registers the tasks with ManiSkill and Gymnasium (``@register_env``):
 
-========================  ==================================  ==========================
-id                        memory for                          hidden variable
-========================  ==================================  ==========================
-MemoryManip/FindSoda-v0   learning from failure               drawer holding the soda
-MemoryManip/OpenDoor-v0   learning from failure (short)       the unlocked door
-MemoryManip/BlockSwap-v0  task progress                       initial block assignment
-MemoryManip/UncoverBlocks learning from failure               cover hiding the block
-========================  ==================================  ==========================
+==============================  ==============================  ==========================
+id                              memory for                      hidden variable
+==============================  ==============================  ==========================
+MemoryManip/FindSoda-v0         learning from failure           drawer holding the soda
+MemoryManip/OpenDoor-v0         learning from failure (short)   the unlocked door
+MemoryManip/BlockSwap-v0        task progress                   initial block assignment
+MemoryManip/UncoverBlocks-v0    learning from failure           cover hiding the block
+MemoryManip/ButtonLightbulb-v0  learning from failure           button-to-bulb wiring
+MemoryManip/ProbeInsert-v0      learning from failure           the deep hole
+==============================  ==============================  ==========================
 
 Use :func:`make_env` for the numpy/Gymnasium view (what ``check_env``, the experts, the CLI and
 the policies see) and :func:`make_expert` for the scripted expert. The simulator-free task
