@@ -66,6 +66,10 @@ class EvalResult:
         d["ci95"] = list(self.ci95)
         d["n_episodes"] = len(self.episodes)
         d["n_success"] = int(sum(e.success for e in self.episodes))
+        n = max(len(self.episodes), 1)
+        # ManiSkill's convention: success at any step, and success at the final step
+        d["success_once"] = sum(e.success_once for e in self.episodes) / n
+        d["success_at_end"] = sum(e.success_at_end for e in self.episodes) / n
         failures: dict[str, int] = {}
         for e in self.episodes:
             if e.failure:
