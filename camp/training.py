@@ -385,15 +385,16 @@ class Trainer:
 
         h_cache = feat_cache = None
         if use_mem:
-            h_all = self.all_hidden()
-            if net.vq is not None:
-                net.vq.init_from(h_all, self.gen)
-            if frozen_steps > 0:
-                h_cache = h_all
-                if float(cfg["image_crop"]) >= 1.0 or not net.image_keys:
-                    feat_cache = self._all_obs_features()
+            if net.vq is not None or frozen_steps > 0:
+                h_all = self.all_hidden()
+                if net.vq is not None:
+                    net.vq.init_from(h_all, self.gen)
+                if frozen_steps > 0:
+                    h_cache = h_all
+                    if float(cfg["image_crop"]) >= 1.0 or not net.image_keys:
+                        feat_cache = self._all_obs_features()
             self._set_memory_trainable(frozen_steps == 0)
-            if frozen_steps > 0:
+            if stage != "joint":  # the readout of a `joint` memory was never trained
                 self.summary["rec_loss_before_finetune"] = self.dataset_rec_loss()
         ema = EMAModel(net.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0,
                        power=cfg["ema_power"], foreach=True)
