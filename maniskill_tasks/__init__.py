@@ -23,7 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 from maniskill_tasks import (  # noqa: F401  (register the tasks)
-    block_swap, button_lightbulb, find_soda, open_door, probe_insert, uncover_blocks,
+    block_swap, button_lightbulb, find_soda, open_door, probe_insert, stack_lego, uncover_blocks,
 )
 from maniskill_tasks.adapter import ManiSkillAdapter
 from maniskill_tasks.experts import WaypointExpert
@@ -35,6 +35,7 @@ TASK_IDS: tuple[str, ...] = (
     "MemoryManip/UncoverBlocks-v0",
     "MemoryManip/ButtonLightbulb-v0",
     "MemoryManip/ProbeInsert-v0",
+    "MemoryManip/StackLego-v0",
 )
 
 

@@ -99,19 +99,37 @@ class MemoryManipEnv(BaseEnv):
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         # all randomness of an episode from the episode RNG that ManiSkill seeds from reset(seed)
         self.episode_key = int(self._episode_rng.randint(2**31))
-        rng = np.random.default_rng(self.episode_key)
+        noise, self.episode = self._draw_episode(self.episode_key, options)
         # the table is kinematic; set its pose every episode so the saved state is bit-identical
         # for the same seed (left alone, its quaternion drifts by an ulp after the first episode)
         self.table_scene.table.set_pose(sapien.Pose(p=[-0.12, 0, -0.9196429], q=[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]))
         qpos = ROBOT_HOME_QPOS.copy()
-        qpos[:7] += rng.normal(0.0, self.robot_init_qpos_noise, 7)
+        qpos[:7] += noise
         qpos[7:] = self.HOME_FINGER_QPOS
         self.agent.reset(torch.as_tensor(qpos[None], dtype=torch.float32))
         self.agent.robot.set_pose(sapien.Pose(p=list(ROBOT_BASE_POS)))
-        self.episode = self.definition_sample(rng, options or {})
         self._reset_progress()
         self._place_task_scene()
         self._apply_hidden()
+
+    def _draw_episode(self, key: int, options: dict | None):
+        """The robot's joint noise and the episode (layout + hidden variable) drawn from ``key``."""
+        rng = np.random.default_rng(key)
+        noise = rng.normal(0.0, self.robot_init_qpos_noise, 7)
+        return noise, self.definition_sample(rng, options or {})
+
+    def peek_episode(self, options: dict | None):
+        """The episode the reset in progress will draw, without consuming the episode RNG.
+
+        For tasks whose hidden variable shapes the scene itself (collision geometry), which is
+        built in ``_load_scene`` before ``_initialize_episode`` runs. ``None`` while the env is
+        being constructed (no episode RNG yet).
+        """
+        if getattr(self, "_episode_rng", None) is None:
+            return None
+        rs = np.random.RandomState()
+        rs.set_state(self._episode_rng.get_state())
+        return self._draw_episode(int(rs.randint(2**31)), options)[1]
 
     # ------------------------------------------------------------------ to implement
     def definition_sample(self, rng: np.random.Generator, options: dict):

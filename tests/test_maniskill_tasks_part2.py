@@ -1,4 +1,4 @@
-"""Memory-Manip-Bench part 2 (Uncover-Blocks, Button-Lightbulb, Probe-Insert): env contract,
+"""Memory-Manip-Bench part 2 (Uncover-Blocks, Button-Lightbulb, Probe-Insert, Stack-Lego): env contract,
 determinism, hidden state, aliasing, task physics, experts, rendering and ManiSkill replay."""
 
 from __future__ import annotations
@@ -14,11 +14,13 @@ from gymnasium.utils.env_checker import check_env
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
 from maniskill_tasks.definitions import button_lightbulb as BL  # noqa: E402
 from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
+from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
 from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
 
 UNCOVER, BUTTON, PROBE = "MemoryManip/UncoverBlocks-v0", "MemoryManip/ButtonLightbulb-v0", "MemoryManip/ProbeInsert-v0"
-TASKS = [UNCOVER, BUTTON, PROBE]
+STACK = "MemoryManip/StackLego-v0"
+TASKS = [UNCOVER, BUTTON, PROBE, STACK]
 
 
 def hidden_options(task: str, env) -> list[dict]:
@@ -27,6 +29,8 @@ def hidden_options(task: str, env) -> list[dict]:
         return [{"block": k} for k in range(UB.N_COVERS)]
     if task == PROBE:
         return [{"deep": k} for k in range(PI.N_HOLES)]
+    if task == STACK:
+        return [{"good": k} for k in range(SL.N_BLOCKS)]
     return [{"mapping": m} for m in ([0, 1, 2], [1, 2, 0], [2, 0, 1])]
 
 
@@ -36,6 +40,8 @@ def option_making_target(task: str, env, seed: int, k: int) -> dict:
         return {"block": k}
     if task == PROBE:
         return {"deep": k}
+    if task == STACK:
+        return {"good": k}
     env.reset(seed=seed)
     red = env.unwrapped.base_env.episode.red
     others = [j for j in range(BL.N_BUTTONS) if j != red]
@@ -46,7 +52,7 @@ def option_making_target(task: str, env, seed: int, k: int) -> dict:
     return {"mapping": mapping}
 
 
-HIDDEN_KEY = {UNCOVER: "block", PROBE: "deep", BUTTON: "mapping"}
+HIDDEN_KEY = {UNCOVER: "block", PROBE: "deep", BUTTON: "mapping", STACK: "good"}
 
 
 @pytest.fixture(scope="module")
@@ -133,7 +139,7 @@ def test_state_obs_never_shows_hidden(envs, task):
         np.testing.assert_array_equal(o["proprio"], firsts[0]["proprio"])
 
 
-@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("task", [UNCOVER, BUTTON, PROBE])
 def test_state_restore_keeps_hidden_variable(envs, task):
     env = envs[task]
     opts = hidden_options(task, env)
@@ -168,7 +174,7 @@ def _first_attempt_fails(env, task, seed):
     return expert, order, obs, info
 
 
-@pytest.mark.parametrize("task,word", [(UNCOVER, "cover"), (BUTTON, "button")])
+@pytest.mark.parametrize("task,word", [(UNCOVER, "cover"), (BUTTON, "button"), (STACK, "block")])
 def test_aliasing_back_home_after_a_miss(envs, task, word):
     """After one failed attempt and the return home the observation equals the first one, but
     the expert's next target is another alternative."""
@@ -177,7 +183,14 @@ def test_aliasing_back_home_after_a_miss(envs, task, word):
     first_target = expert.plan[0].pos
     obs, info = run_until(env, expert, obs0, info, lambda lab: lab == "home")
     obs, info = run_until(env, expert, obs, info, lambda lab: lab != "home")
-    np.testing.assert_allclose(obs["state"], obs0["state"], atol=0.01)
+    if task == STACK:
+        # the tipped block is squared up and put back to within millimetres and a few degrees of yaw
+        for i in (0, 7):
+            np.testing.assert_allclose(obs["state"][i:i + 3], obs0["state"][i:i + 3], atol=0.01)
+            np.testing.assert_allclose(np.abs(obs["state"][i + 3:i + 7]), np.abs(obs0["state"][i + 3:i + 7]), atol=0.07)
+        np.testing.assert_array_equal(obs["state"][14:], obs0["state"][14:])
+    else:
+        np.testing.assert_allclose(obs["state"], obs0["state"], atol=0.01)
     np.testing.assert_allclose(obs["proprio"][:3], obs0["proprio"][:3], atol=0.03)
     np.testing.assert_allclose(obs["proprio"][6], obs0["proprio"][6], atol=0.05)
     assert expert.current_label == f"above {word} {order[1]}"
@@ -303,6 +316,55 @@ def test_probe_insert_shallow_holes_stop_the_peg(envs):
     assert env.unwrapped.privileged_info()["status"] == [2 if k != order[-1] else 1 for k in range(3)]
 
 
+def test_stack_lego_solid_block_tips_and_hollow_one_seats(envs):
+    """The block tried first (solid bottom) tips visibly when the grip loosens on the base and is
+    put back; the hollow one seats flush. Setting the returned solid block on the base again fails."""
+    from mani_skill.utils.structs.pose import Pose
+    import torch
+
+    env = envs[STACK]
+    expert, order, obs, info = _first_attempt_fails(env, STACK, seed=5)
+    bad = order[0]
+    tilt = []
+    while True:
+        lab = expert.current_label
+        obs, _, term, trunc, info = env.step(expert.act(obs, info))
+        if lab == f"loosen grip on block {bad}":
+            tilt.append(np.degrees(np.arccos(np.clip(SL.up_cos(obs["state"][7 * bad + 3:7 * bad + 7]), -1, 1))))
+        if term or trunc:
+            break
+    assert info["is_success"] and info["failure"] is None
+    assert max(tilt) > 8.0  # the failed stack is visible
+    task = env.unwrapped.base_env
+    assert env.unwrapped.privileged_info()["status"][bad] == SL.RETURNED
+    good_pose = obs["state"][7 * (1 - bad):7 * (1 - bad) + 7]
+    assert abs(good_pose[2] - SL.BASE_TOP) < SL.SEATED_TOL
+    # the other block moved away, the solid one set on the base again: the failure
+    task.blocks[1 - bad].set_pose(Pose.create_from_pq(torch.tensor([[*SL.block_spot(task.episode, 1 - bad), 0.0]])))
+    task.blocks[bad].set_pose(Pose.create_from_pq(torch.tensor([[*SL.base_xy(task.episode), SL.BASE_TOP + 0.01]])))
+    _, _, term, _, info = env.step(obs["proprio"])
+    assert term and info["failure"] == "retried_bad_block"
+
+
+def test_stack_lego_state_restore(envs):
+    """The hidden variable shapes the blocks' collision geometry, which is built at reset: a state
+    restores into an episode of the same seed, and a state of the other geometry is refused."""
+    env = envs[STACK]
+    obs, _ = env.reset(seed=5, options={"good": 1})
+    hold = obs["proprio"] + np.array([0.01, 0.0, 0.02, 0, 0, 0, 0], dtype=np.float32)
+    for _ in range(3):
+        env.step(hold)
+    saved = env.unwrapped.get_state()
+    after_a, *_ = env.step(hold)
+    env.reset(seed=5, options={"good": 1})
+    env.unwrapped.set_state(saved)
+    after_b, *_ = env.step(hold)
+    np.testing.assert_allclose(after_a["state"], after_b["state"], atol=5e-4)
+    env.reset(seed=5, options={"good": 0})
+    with pytest.raises(RuntimeError, match="reset with the recorded episode's seed"):
+        env.unwrapped.set_state(saved)
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_expert_succeeds_on_a_few_seeds(envs, task):
     env = envs[task]
@@ -389,7 +451,7 @@ def test_maniskill_replay_tool_reproduces_the_demo(envs, task, tmp_path):
         env.reset(seed=seed)
         expert.reset()
         info = env.unwrapped.privileged_info()
-        right = {UNCOVER: "block", BUTTON: "target_button", PROBE: "deep"}[task]
+        right = {UNCOVER: "block", BUTTON: "target_button", PROBE: "deep", STACK: "good"}[task]
         if int(expert.order[0]) == info[right]:
             break
     path = tmp_path / "demo.h5"
