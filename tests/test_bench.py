@@ -1,0 +1,34 @@
+"""The bench pipeline: one tiny real run, then a resumed run that redoes nothing."""
+
+from __future__ import annotations
+
+import json
+
+from camp.bench import BenchConfig, markdown_table, run_bench
+
+
+def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
+    cfg = BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
+                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0])
+    summary = run_bench(cfg, progress=False)
+    row = summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]
+    assert row["n_demos"] == 2 and row["train_seeds"] == [0] and 0 <= row["success_rate"] <= 1
+    assert row["paper"] == 56.0
+    assert summary["command"].startswith("camp-cli bench --suite memory-t --preset smoke")
+    written = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()
+               and p.name not in ("summary.json", "summary.md", "summary.png")}
+    capsys.readouterr()
+    run_bench(cfg, progress=False)
+    log = capsys.readouterr().out
+    assert "demonstrations exist" in log and "trained model exists" in log and "evaluation exists" in log
+    assert all(p.stat().st_mtime_ns == t for p, t in written.items())
+    assert (tmp_path / "summary.png").stat().st_size > 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+
+
+def test_markdown_table_puts_paper_numbers_beside_ours():
+    summary = {"tasks": {"MemoryT/PushT-v0": {
+        "camp": {"success_rate": 0.9, "ci95": [0.79, 0.96], "paper": 98.0},
+        "dp": {"success_rate": 0.5, "ci95": [0.36, 0.64], "paper": 94.0}}}}
+    table = markdown_table(summary, ["camp", "dp"])
+    assert "| MemoryT/PushT-v0 | 90 [79, 96] | 98 | 50 [36, 64] | 94 |" in table
