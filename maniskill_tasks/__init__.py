@@ -11,6 +11,7 @@ MemoryManip/BlockSwap-v0        task progress                   initial block as
 MemoryManip/UncoverBlocks-v0    learning from failure           cover hiding the block
 MemoryManip/ButtonLightbulb-v0  learning from failure           button-to-bulb wiring
 MemoryManip/ProbeInsert-v0      learning from failure           the deep hole
+MemoryManip/StackLego-v0        learning from failure           the block that stacks
 ==============================  ==============================  ==========================
 
 Use :func:`make_env` for the numpy/Gymnasium view (what ``check_env``, the experts, the CLI and
