@@ -86,12 +86,9 @@ class EvalResult:
 
 def _as_rollout_policy(policy: Any) -> Any:
     if isinstance(policy, (str, Path)):
-        from camp.estimator import load
+        from camp.policy_io import load_estimator
 
-        path = Path(policy)
-        if not (path / "meta.json").exists() and (path / "checkpoint" / "meta.json").exists():
-            path = path / "checkpoint"  # a run folder of `camp-cli train`
-        policy = load(path)
+        policy = load_estimator(policy)
     if hasattr(policy, "as_policy"):
         return policy.as_policy()
     if not (hasattr(policy, "reset") and hasattr(policy, "act")):

@@ -12,8 +12,10 @@ from typing import Any
 
 
 def load_estimator(path: str | Path, device: str | None = None) -> Any:
-    """The fitted estimator saved in ``path`` (a CAMP or DiffusionPolicy folder)."""
+    """The fitted estimator saved in ``path`` (a saved folder, or a run folder holding ``checkpoint/``)."""
     path = Path(path)
+    if not (path / "meta.json").exists() and (path / "checkpoint" / "meta.json").exists():
+        path = path / "checkpoint"  # a run folder of `camp-cli train`
     cfg_path = path / "config.json"
     if not cfg_path.exists():
         raise FileNotFoundError(f"{path} is not a saved policy (no config.json); train one with "
