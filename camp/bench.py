@@ -244,7 +244,8 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
     ax.set_xticks(x, [t.split("/")[-1].replace("-v0", "") for t in tasks])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, ncols=len(methods) + 1, loc="lower right")
+    ax.legend(fontsize=8, ncols=len(methods) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.0),
+              frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
