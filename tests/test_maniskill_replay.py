@@ -12,57 +12,9 @@ import pytest
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
+from maniskill_helpers import read_tree as _read, record_demo as record  # noqa: E402
 
 TASK = "MemoryManip/OpenDoor-v0"
-
-
-def _stack(states):
-    if isinstance(states[0], dict):
-        return {k: _stack([s[k] for s in states]) for k in states[0]}
-    return np.stack(states)
-
-
-def _write(group, tree):
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            _write(group.create_group(k), v)
-        else:
-            group.create_dataset(k, data=v)
-
-
-def _read(group):
-    return {k: _read(v) if isinstance(v, h5py.Group) else v[()] for k, v in group.items()}
-
-
-def record(env, seed, path: Path) -> dict:
-    """One expert episode written in ManiSkill's trajectory layout (h5 + json), by hand."""
-    obs, info = env.reset(seed=seed)
-    expert = maniskill_tasks.make_expert(env)
-    expert.reset()
-    states, actions, succ = [env.unwrapped.get_state()], [], []
-    while True:
-        a = expert.act(obs, info)
-        obs, _, term, trunc, info = env.step(a)
-        actions.append(a)
-        states.append(env.unwrapped.get_state())
-        succ.append(info["is_success"])
-        if term or trunc:
-            break
-    assert succ[-1]
-    with h5py.File(path, "w") as f:
-        g = f.create_group("traj_0")
-        g.create_dataset("actions", data=np.stack(actions).astype(np.float32))
-        _write(g.create_group("env_states"), _stack(states))
-        g.create_dataset("success", data=np.array(succ))
-        g.create_dataset("terminated", data=np.array(succ))
-        g.create_dataset("truncated", data=np.zeros(len(succ), bool))
-    meta = {
-        "env_info": env.unwrapped.recording_env_info(),
-        "episodes": [{"episode_id": 0, "episode_seed": seed, "reset_kwargs": {"seed": seed},
-                      "control_mode": "pd_ee_pose", "elapsed_steps": len(actions), "success": True}],
-    }
-    path.with_suffix(".json").write_text(json.dumps(meta))
-    return meta
 
 
 def _replayed(path: Path) -> dict:

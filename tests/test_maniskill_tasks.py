@@ -7,6 +7,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
+from maniskill_helpers import flat_state, rollout  # noqa: E402
 
 # part 1's tasks; part 2's are tested in test_maniskill_tasks_part2.py
 TASKS = ["MemoryManip/FindSoda-v0", "MemoryManip/OpenDoor-v0", "MemoryManip/BlockSwap-v0"]
@@ -23,30 +24,6 @@ def envs():
     yield made
     for e in made.values():
         e.close()
-
-
-def rollout(env, seed, steps, options=None, expert_seed=None):
-    """Expert rollout; returns observations, actions, states and infos."""
-    obs, info = env.reset(seed=seed, options=options)
-    expert = maniskill_tasks.make_expert(env)
-    expert.reset(seed=expert_seed)
-    out = {"obs": [obs], "act": [], "state": [env.unwrapped.get_state()], "info": [info]}
-    for _ in range(steps):
-        a = expert.act(obs, info)
-        obs, _, term, trunc, info = env.step(a)
-        out["obs"].append(obs)
-        out["act"].append(a)
-        out["state"].append(env.unwrapped.get_state())
-        out["info"].append(info)
-        if term or trunc:
-            break
-    return out
-
-
-def flat_state(state):
-    if isinstance(state, dict):
-        return np.concatenate([flat_state(state[k]) for k in sorted(state)])
-    return np.asarray(state, dtype=np.float64).reshape(-1)
 
 
 def test_ids_registered_and_namespaced():

@@ -3,9 +3,6 @@ determinism, hidden state, aliasing, task physics, experts, rendering and ManiSk
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import h5py
 import numpy as np
 import pytest
@@ -17,6 +14,7 @@ from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
 from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
 from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
+from maniskill_helpers import flat_state, record_demo, rollout  # noqa: E402
 
 UNCOVER, BUTTON, PROBE = "MemoryManip/UncoverBlocks-v0", "MemoryManip/ButtonLightbulb-v0", "MemoryManip/ProbeInsert-v0"
 STACK = "MemoryManip/StackLego-v0"
@@ -61,30 +59,6 @@ def envs():
     yield made
     for e in made.values():
         e.close()
-
-
-def rollout(env, seed, steps, options=None):
-    obs, info = env.reset(seed=seed, options=options)
-    expert = maniskill_tasks.make_expert(env)
-    expert.reset()
-    out = {"obs": [obs], "act": [], "state": [env.unwrapped.get_state()], "info": [info], "label": []}
-    for _ in range(steps):
-        a = expert.act(obs, info)
-        out["label"].append(expert.current_label)
-        obs, _, term, trunc, info = env.step(a)
-        out["obs"].append(obs)
-        out["act"].append(a)
-        out["state"].append(env.unwrapped.get_state())
-        out["info"].append(info)
-        if term or trunc:
-            break
-    return out
-
-
-def flat_state(state):
-    if isinstance(state, dict):
-        return np.concatenate([flat_state(state[k]) for k in sorted(state)])
-    return np.asarray(state, dtype=np.float64).reshape(-1)
 
 
 def run_until(env, expert, obs, info, stop, max_steps=300):
@@ -400,47 +374,6 @@ def test_rendering_smoke(task):
 
 
 # ------------------------------------------------------------------------------------ replay
-def _stack(states):
-    if isinstance(states[0], dict):
-        return {k: _stack([s[k] for s in states]) for k in states[0]}
-    return np.stack(states)
-
-
-def _write(group, tree):
-    for k, v in tree.items():
-        if isinstance(v, dict):
-            _write(group.create_group(k), v)
-        else:
-            group.create_dataset(k, data=v)
-
-
-def _record(env, seed, path: Path) -> None:
-    obs, info = env.reset(seed=seed)
-    expert = maniskill_tasks.make_expert(env)
-    expert.reset()
-    states, actions, succ = [env.unwrapped.get_state()], [], []
-    while True:
-        a = expert.act(obs, info)
-        obs, _, term, trunc, info = env.step(a)
-        actions.append(a)
-        states.append(env.unwrapped.get_state())
-        succ.append(info["is_success"])
-        if term or trunc:
-            break
-    assert succ[-1]
-    with h5py.File(path, "w") as f:
-        g = f.create_group("traj_0")
-        g.create_dataset("actions", data=np.stack(actions).astype(np.float32))
-        _write(g.create_group("env_states"), _stack(states))
-        g.create_dataset("success", data=np.array(succ))
-        g.create_dataset("terminated", data=np.array(succ))
-        g.create_dataset("truncated", data=np.zeros(len(succ), bool))
-    meta = {"env_info": env.unwrapped.recording_env_info(),
-            "episodes": [{"episode_id": 0, "episode_seed": seed, "reset_kwargs": {"seed": seed},
-                          "control_mode": "pd_ee_pose", "elapsed_steps": len(actions), "success": True}]}
-    path.with_suffix(".json").write_text(json.dumps(meta))
-
-
 @pytest.mark.parametrize("task", TASKS)
 def test_maniskill_replay_tool_reproduces_the_demo(envs, task, tmp_path):
     """ManiSkill's replay_trajectory, run through maniskill_tasks.replay, replays a demo by its
@@ -455,7 +388,7 @@ def test_maniskill_replay_tool_reproduces_the_demo(envs, task, tmp_path):
         if int(expert.order[0]) == info[right]:
             break
     path = tmp_path / "demo.h5"
-    _record(env, seed, path)
+    record_demo(env, seed, path)
     replay_main(["--traj-path", str(path), "--save-traj"])
     out = tmp_path / "demo.state.pd_ee_pose.physx_cpu.h5"
     with h5py.File(out, "r") as f, h5py.File(path, "r") as g:
