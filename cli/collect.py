@@ -13,7 +13,7 @@ import click
               help="First reset seed; attempt i uses seed + i.")
 @click.option("--out", type=click.Path(dir_okay=False), required=True, help="Output FILE.h5.")
 @click.option("--obs-mode", default="state", show_default=True,
-              help="Observation mode to record (state, pixels, pixels_agent_pos, rgb).")
+              help="Observation mode to record (state, keypoints, pixels, pixels_agent_pos; rgb for ManiSkill).")
 @click.option("--max-attempts", type=click.IntRange(min=1), default=None,
               help="Stop after this many attempts (default 2 * episodes + 20).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")

@@ -46,7 +46,7 @@ def make_env(task_id: str, obs_mode: str = "state", render_mode: str | None = No
     task_id : str
         One of :data:`TASK_IDS`.
     obs_mode : str
-        ``"state"``, ``"pixels"`` or ``"pixels_agent_pos"``.
+        ``"state"``, ``"keypoints"``, ``"pixels"`` or ``"pixels_agent_pos"``.
     render_mode : str or None
         ``"rgb_array"`` for :meth:`render` frames.
     **kw

@@ -1,7 +1,7 @@
 """The Gymnasium base class every Memory-T-Bench task derives from.
 
 It owns what the tasks share: the :class:`~pusht_tasks.core.Sim`, the observation modes
-(``state``, ``pixels``, ``pixels_agent_pos``), rendering, the full-state accessors used to prove
+(``state``, ``keypoints``, ``pixels``, ``pixels_agent_pos``), rendering, the full-state accessors used to prove
 exact replay (``get_state`` / ``set_state``) and the ``info`` keys. A task adds its layout, its
 initial-state distribution, its hidden variable and its success / failure predicates.
 """
@@ -15,10 +15,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from pusht_tasks.core import WORKSPACE, Sim, StaticBox
+from pusht_tasks.core import WORKSPACE, Sim, StaticBox, tee_polygons
 from pusht_tasks.render import Renderer, Scene
 
-OBS_MODES = ("state", "pixels", "pixels_agent_pos")
+OBS_MODES = ("state", "keypoints", "pixels", "pixels_agent_pos")
+KEYPOINTS_PER_BLOCK = 8  # the four corners of the T's bar and of its stem
 
 
 class MemoryTEnv(gym.Env):
@@ -28,7 +29,9 @@ class MemoryTEnv(gym.Env):
     ----------
     obs_type : str
         ``"state"`` (flat float64 vector of what a camera sees; see each task's layout),
-        ``"pixels"`` ((96, 96, 3) uint8 image) or ``"pixels_agent_pos"`` (dict with ``pixels``
+        ``"keypoints"`` (flat float64: the pusher's ``(x, y)``, then per block the eight
+        corners of the T, as gym-pusht's ``environment_state``; no angle wrap, so nearby poses
+        always have nearby vectors), ``"pixels"`` ((96, 96, 3) uint8 image) or ``"pixels_agent_pos"`` (dict with ``pixels``
         and ``agent_pos``).
     render_mode : str or None
         ``"rgb_array"`` for :meth:`render` frames of ``render_size`` pixels, or None.
@@ -103,6 +106,10 @@ class MemoryTEnv(gym.Env):
         return 2 + 3 * self.n_blocks
 
     def _make_observation_space(self) -> spaces.Space:
+        if self.obs_type == "keypoints":
+            n = 2 + 2 * KEYPOINTS_PER_BLOCK * self.n_blocks
+            return spaces.Box(low=np.full(n, -WORKSPACE), high=np.full(n, 2 * WORKSPACE),
+                              dtype=np.float64)
         n = self._state_size()
         high = np.full(n, WORKSPACE)
         high[4::3] = 2 * math.pi  # every block angle, wrapped to [0, 2 pi) as in the reference
@@ -125,6 +132,16 @@ class MemoryTEnv(gym.Env):
             out += [x, y, b.angle % (2 * math.pi)]
         return np.array(out, dtype=np.float64)
 
+    def keypoints(self) -> np.ndarray:
+        """``[agent_x, agent_y] + per block the 8 corners (x, y) of its bar then its stem``
+        (the ``keypoints`` observation)."""
+        out = [*self.sim.agent.position]
+        for pose in self._block_poses():
+            for part in tee_polygons(*pose):
+                for vx, vy in part:
+                    out += [vx, vy]
+        return np.array(out, dtype=np.float64)
+
     def _block_poses(self) -> list:
         return [self.sim.block_pose(i) for i in range(self.n_blocks)]
 
@@ -136,6 +153,8 @@ class MemoryTEnv(gym.Env):
     def _get_obs(self):
         if self.obs_type == "state":
             return self.visible_state()
+        if self.obs_type == "keypoints":
+            return self.keypoints()
         pixels = self._pixels()
         if self.obs_type == "pixels":
             return pixels

@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 import pusht_tasks
 from pusht_tasks.core import PUSHT_GOAL_POSE, tee_coverage, tee_polygons
 
-MODES = ("state", "pixels", "pixels_agent_pos")
+MODES = ("state", "keypoints", "pixels", "pixels_agent_pos")
 
 
 @pytest.mark.filterwarnings("ignore::UserWarning")
@@ -165,3 +165,23 @@ def test_state_obs_layouts():
     for tid, n in sizes.items():
         obs, _ = pusht_tasks.make_env(tid).reset(seed=0)
         assert obs.shape == (n,) and obs.dtype == np.float64
+
+
+@pytest.mark.parametrize("task_id", ["MemoryT/PushT-v0", "MemoryT/SwapDirect-v0"])
+def test_keypoints_are_the_corners_of_the_visible_poses(task_id):
+    """The keypoints observation is the T corners of the state observation, with no angle wrap:
+    a block turning through angle 0 moves its keypoints a little, not by 2 pi."""
+    ks = pusht_tasks.make_env(task_id, obs_mode="keypoints")
+    st = pusht_tasks.make_env(task_id, obs_mode="state")
+    kp, _ = ks.reset(seed=3)
+    state, _ = st.reset(seed=3)
+    n_blocks = (len(state) - 2) // 3
+    assert kp.shape == (2 + 16 * n_blocks,)
+    np.testing.assert_array_equal(kp[:2], state[:2])
+    for i in range(n_blocks):
+        corners = [c for part in tee_polygons(*state[2 + 3 * i: 5 + 3 * i]) for c in part]
+        np.testing.assert_allclose(kp[2 + 16 * i: 18 + 16 * i], np.ravel(corners), atol=1e-9)
+    x, y, _ = state[2:5]
+    a = np.ravel([c for p in tee_polygons(x, y, 1e-4) for c in p])
+    b = np.ravel([c for p in tee_polygons(x, y, 2 * np.pi - 1e-4) for c in p])
+    assert np.abs(a - b).max() < 0.1
