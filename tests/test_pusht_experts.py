@@ -15,7 +15,7 @@ CASES = [
     ("MemoryT/SwapDirect-v0", range(4), 4),
     ("MemoryT/SwapShuffle-v0", range(4), 4),
     ("MemoryT/FindTrack-v0", range(4), 4),
-    ("MemoryT/PushT-v0", range(4), 3),
+    ("MemoryT/PushT-v0", range(8), 5),
 ]
 
 
@@ -82,3 +82,40 @@ def test_expert_is_deterministic():
     a = _episode("MemoryT/MultiGoals-v0", 2)[0].unwrapped.get_state()
     b = _episode("MemoryT/MultiGoals-v0", 2)[0].unwrapped.get_state()
     assert np.array_equal(a, b)
+
+
+def test_same_situation_gets_the_same_push():
+    """Two episodes of the same expert, with different episode seeds, push the same way from
+    the same state: the pushes are a function of what the demonstrator sees (learnable), only
+    the task-level choices (visit orders) depend on the episode seed."""
+    actions = []
+    for episode_seed in (1, 2):
+        env = pusht_tasks.make_env("MemoryT/PushT-v0")
+        obs, info = env.reset(seed=0)
+        expert = pusht_tasks.make_expert(env)
+        expert.reset(seed=episode_seed)
+        acts = []
+        for _ in range(12):
+            a = expert.act(obs, info)
+            acts.append(a)
+            obs, _, term, trunc, info = env.step(a)
+        actions.append(np.array(acts))
+    np.testing.assert_array_equal(actions[0], actions[1])
+
+
+def test_planner_draws_fresh_candidates_only_when_asked():
+    from pusht_tasks.core import PUSHT_GOAL_POSE, tee_cog
+    from pusht_tasks.experts.planner import PushPlanner, cog_distance_cost
+
+    env = pusht_tasks.make_env("MemoryT/PushT-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    state = u.sim.physical_state()
+    target = tee_cog(*PUSHT_GOAL_POSE)
+    planner = PushPlanner(1, u.sim.statics)
+    cost = cog_distance_cost(0, target)
+    fixed = [planner.plan(state, 0, 0.3, cost)[0] for _ in range(2)]
+    assert fixed[0] == fixed[1]
+    rng = np.random.default_rng(7)
+    fresh = [planner.plan(state, 0, 0.3, cost, rng=rng, n_samples=8)[0] for _ in range(3)]
+    assert any(f != fresh[0] for f in fresh[1:])

@@ -31,13 +31,18 @@ class PushPlanner:
         Blocks in the scene.
     statics : sequence of StaticBox
         Extra static walls the planner should know about.
-    rng : numpy.random.Generator
-        Source of the candidate sampling (seeded by the expert).
+    candidate_seed : int
+        Seed of the candidate set. Every :meth:`plan` call draws its candidates afresh from this
+        seed, so the same situation (state and goal) always gets the same push: a consistent
+        demonstrator, whose actions a policy can learn as a function of what it sees. (Candidates
+        drawn from one running generator made near-identical states of two demonstrations get
+        pushes a median 29 px apart on Multi-Goals, against 8 px with a fixed set;
+        ``docs/results/memory_t/README.md``.)
     """
 
-    def __init__(self, n_blocks: int, statics: Sequence[StaticBox], rng: np.random.Generator):
+    def __init__(self, n_blocks: int, statics: Sequence[StaticBox], candidate_seed: int = 0):
         self.sim = Sim(n_blocks, statics)
-        self.rng = rng
+        self.candidate_seed = int(candidate_seed)
 
     # --- rollouts ------------------------------------------------------------------------------
     def _load(self, state: np.ndarray) -> None:
@@ -122,23 +127,27 @@ class PushPlanner:
              n_samples: int = 32, speeds: Sequence[float] = (6.0, 12.0, 20.0),
              pushes: Sequence[int] = (3, 6, 10), spread: float = 1.1,
              offsets: Sequence[float] = (-25.0, -10.0, 0.0, 10.0, 25.0),
-             time_cost: float = 0.3) -> tuple[list, float]:
+             time_cost: float = 0.3, rng: np.random.Generator | None = None
+             ) -> tuple[list, float]:
         """Sample primitives around ``goal_dir`` and return the best ``(actions, cost)``.
 
         ``goal_dir`` is the direction the block should move; candidates drop in on the opposite
         side, spread by up to ``spread`` radians, plus a few from any side. ``time_cost`` per
-        step favours short primitives among equally good ones.
+        step favours short primitives among equally good ones. Candidates come from the fixed
+        set (``candidate_seed``) unless ``rng`` is given: a fresh draw, to get out of a situation
+        where the fixed set's best push made no progress.
         """
         base = goal_dir + math.pi
+        rng = rng if rng is not None else np.random.default_rng(self.candidate_seed)
         best, best_cost = None, math.inf
         for k in range(n_samples):
             if k < n_samples * 3 // 4:
-                phi = base + self.rng.uniform(-spread, spread) * (0.0 if k == 0 else 1.0)
+                phi = base + rng.uniform(-spread, spread) * (0.0 if k == 0 else 1.0)
             else:
-                phi = self.rng.uniform(-math.pi, math.pi)
-            off = 0.0 if k == 0 else float(self.rng.choice(offsets))
-            sp = float(self.rng.choice(speeds))
-            n = int(self.rng.choice(pushes))
+                phi = rng.uniform(-math.pi, math.pi)
+            off = 0.0 if k == 0 else float(rng.choice(offsets))
+            sp = float(rng.choice(speeds))
+            n = int(rng.choice(pushes))
             acts = self.primitive(state, block, phi, off, sp, n)
             c = self.rollout(state, acts, cost) + time_cost * len(acts)
             if c < best_cost:

@@ -8,9 +8,10 @@ track again. The privileged state is used for what a demonstrator would know fro
 looking (which regions are done, where the blocks started) and, in Find-Track, only to make the
 attempt order honest: the expert plans as if every track were open and reacts to the stall.
 
-Randomness: each episode's choices come from a generator seeded with ``reset(seed=...)`` or, by
-default, with a hash of the env's state at the first ``act`` of the episode, so the same env seed
-gives the same demonstration.
+Randomness: each episode's choices (the visit or attempt order) come from a generator seeded with
+``reset(seed=...)`` or, by default, with a hash of the env's state at the first ``act`` of the
+episode, so the same env seed gives the same demonstration. The pushes themselves are not random:
+the planner searches a fixed candidate set, so the same situation gets the same push.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ import numpy as np
 
 from pusht_tasks.core import AGENT_RADIUS, PUSHT_GOAL_POSE, tee_cog, tee_coverage, tee_polygons
 from pusht_tasks.experts.planner import PushPlanner, cog_distance_cost
+
+STUCK_MARGIN = 1.0  # a replan whose cost fell by less than this since the last one is "stuck"
 
 
 class _Expert:
@@ -54,9 +57,10 @@ class _Expert:
         if seed is None:
             seed = zlib.crc32(np.ascontiguousarray(u.get_state()).tobytes())
         self.rng = np.random.default_rng(seed)
-        self.planner = PushPlanner(u.n_blocks, self._planner_statics(), self.rng)
+        self.planner = PushPlanner(u.n_blocks, self._planner_statics())
         self._queue = []
         self._goal = None
+        self._plan_start_cost = None
         self._init_task()
         self._needs_init = False
 
@@ -89,13 +93,20 @@ class _Expert:
         if key != self._goal:
             self._goal = key
             self._queue = []
+            self._plan_start_cost = None
         if not self._queue:
             state = u.sim.physical_state()
             cx, cy = u.sim.block_cog(block)
             d = math.hypot(target[0] - cx, target[1] - cy)
             goal_dir = math.atan2(target[1] - cy, target[0] - cx)
-            acts, _ = self.planner.plan(state, block, goal_dir, self._cost(block, target),
-                                        **self._plan_kwargs(d))
+            cost = self._cost(block, target)
+            now = self.planner.rollout(state, [], cost)
+            # the same situation gets the same push (fixed candidates), unless the last push for
+            # this goal made no progress: then, like a person trying something else, a fresh draw
+            stuck = self._plan_start_cost is not None and now > self._plan_start_cost - STUCK_MARGIN
+            acts, _ = self.planner.plan(state, block, goal_dir, cost,
+                                        rng=self.rng if stuck else None, **self._plan_kwargs(d))
+            self._plan_start_cost = now
             self._queue = list(acts)
         return np.array(self._queue.pop(0), dtype=np.float32)
 
@@ -175,7 +186,7 @@ class FindTrackExpert(_Expert):
 
     def _init_task(self) -> None:
         self._known_blocked: set = set()
-        self.planner = PushPlanner(self.env.n_blocks, self._planner_statics(), self.rng)
+        self.planner = PushPlanner(self.env.n_blocks, self._planner_statics())
         self.order = [int(i) for i in self.rng.permutation(3)]
         self.k = 0           # index into order
         self.phase = "stage"  # stage -> enter -> (blocked: back to stage of the next) / goal
@@ -270,7 +281,7 @@ class FindTrackExpert(_Expert):
                 if self._stall >= 1:
                     # now known blocked: plan the way out with its stop in the model
                     self._known_blocked.add(i)
-                    self.planner = PushPlanner(u.n_blocks, self._planner_statics(), self.rng)
+                    self.planner = PushPlanner(u.n_blocks, self._planner_statics())
                     self.k += 1
                     self.phase = "stage"
                     return self._subgoal()
