@@ -58,17 +58,22 @@ class BenchPreset:
     train_seeds: list[int]
     policy_preset: str
     workers: int = 1
+    # Memory-T-Bench state runs use the T's corners (gym-pusht's ``environment_state``, as in
+    # Diffusion Policy's low-dim Push-T): the raw ``state`` angle wraps at 2 pi and, on Multi-Goals
+    # with the cpu budget, DP reached 2% on ``state`` (100 demos) and 16% on ``keypoints`` (200)
+    obs_mode: str = "state"
 
 
 BENCH_PRESETS: dict[str, BenchPreset] = {
     # minutes on 2 cores: the README's end-to-end run
-    "smoke": BenchPreset(n_demos=10, eval_episodes=5, train_seeds=[0], policy_preset="smoke"),
+    "smoke": BenchPreset(n_demos=10, eval_episodes=5, train_seeds=[0], policy_preset="smoke",
+                         obs_mode="keypoints"),
     # the CPU reproduction: about an hour per model on state observations
     "cpu": BenchPreset(n_demos=200, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="cpu",
-                       workers=2),
+                       workers=2, obs_mode="keypoints"),
     # the paper's scale (a GPU machine)
     "paper": BenchPreset(n_demos=320, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="paper",
-                         workers=4),
+                         workers=4, obs_mode="keypoints"),
 }
 
 DEMO_SEED = 0  # demonstrations use seeds DEMO_SEED, DEMO_SEED + 1, ...; evaluation starts at 10^6
@@ -95,8 +100,11 @@ class BenchConfig:
     n_demos: int | None = None
     train_seeds: list[int] | None = None
     eval_episodes: int | None = None
-    obs_mode: str = "state"
+    obs_mode: str | None = None
     workers: int | None = None
+    # estimator hyperparameters on top of the preset's (``{"finetune_steps": 8000}``); a run
+    # folder holds one setting: resuming with other overrides would mix models, so use a new --out
+    overrides: dict = field(default_factory=dict)
 
 
 def _log(msg: str) -> None:
@@ -118,18 +126,19 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     seeds = cfg.train_seeds if cfg.train_seeds is not None else p.train_seeds
     episodes = cfg.eval_episodes or p.eval_episodes
     workers = cfg.workers or p.workers
+    obs_mode = cfg.obs_mode or p.obs_mode
     out = Path(cfg.out)
     for sub in ("demos", "models", "evals"):
         (out / sub).mkdir(parents=True, exist_ok=True)
 
     for task in tasks:
         tag = task.replace("/", "_")
-        demos = out / "demos" / f"{tag}__{cfg.obs_mode}__{n_demos}.h5"
+        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}.h5"
         if json_path_for(demos).exists():
             _log(f"{task}: demonstrations exist ({demos})")
         else:
             _log(f"{task}: collecting {n_demos} demonstrations")
-            collect_demonstrations(task, n_demos, DEMO_SEED, demos, obs_mode=cfg.obs_mode,
+            collect_demonstrations(task, n_demos, DEMO_SEED, demos, obs_mode=obs_mode,
                                    progress=progress)
         demo_seeds = [ep.seed for ep in load_dataset(demos)]
         for method in cfg.methods:
@@ -140,7 +149,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                     _log(f"{name}: trained model exists")
                 else:
                     _log(f"{name}: training ({cfg.preset})")
-                    est = make_estimator(method, p.policy_preset, seed, verbose=progress)
+                    est = make_estimator(method, p.policy_preset, seed, verbose=progress,
+                                         **cfg.overrides)
                     est.fit(str(demos), run_dir=str(out / "runs" / name))
                     est.save(str(model_dir))
                 eval_path = out / "evals" / f"{name}.json"
@@ -149,7 +159,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                     continue
                 _log(f"{name}: evaluating on {episodes} episodes")
                 res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
-                                      obs_mode=cfg.obs_mode, exclude_seeds=demo_seeds,
+                                      obs_mode=obs_mode, exclude_seeds=demo_seeds,
                                       workers=workers, progress=progress,
                                       video_dir=out / "videos" / name, n_videos=2)
                 res.config["n_demos"] = n_demos
@@ -188,15 +198,26 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         summary["tasks"][task] = row
     if cfg is not None:
         args = f"--suite {cfg.suite} --preset {cfg.preset} --out {cfg.out}"
+        args += "".join(f" --task {t}" for t in cfg.tasks)
+        if cfg.methods != ["camp", "dp"]:
+            args += "".join(f" --method {m}" for m in cfg.methods)
         if cfg.n_demos:
             args += f" --demos {cfg.n_demos}"
-        if cfg.methods != ["camp", "dp"]:
-            args += " " + " ".join(f"--method {m}" for m in cfg.methods)
+        if cfg.train_seeds is not None:
+            args += "".join(f" --train-seed {s}" for s in cfg.train_seeds)
+        if cfg.eval_episodes:
+            args += f" --episodes {cfg.eval_episodes}"
+        if cfg.obs_mode:
+            args += f" --obs-mode {cfg.obs_mode}"
+        args += "".join(f" --set {k}={v}" for k, v in cfg.overrides.items())
+        summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
+        summary["overrides"] = dict(cfg.overrides)
         summary["command"] = f"camp-cli bench {args}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(markdown_table(summary, methods))
     try:
         plot_summary(summary, methods, out / "summary.png")
+        plot_training_curves(out, out / "training_curves.png")
     except Exception as e:  # a plot must never lose the numbers
         _log(f"plot failed: {e}")
     return summary
@@ -248,5 +269,37 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
               frameon=False)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_training_curves(out: Path, path: Path) -> Path | None:
+    """One panel per task: the head's diffusion loss over training, for every run in
+    ``out/runs`` (a curve still falling at the end says the budget is short)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs: dict[str, list[tuple[str, list[dict]]]] = {}
+    for metrics in sorted((out / "runs").glob("*/metrics.jsonl")):
+        task, _, rest = metrics.parent.name.partition("__")
+        rows = [json.loads(line) for line in metrics.read_text().splitlines() if line.strip()]
+        runs.setdefault(task, []).append((rest, rows))
+    if not runs:
+        return None
+    fig, axes = plt.subplots(1, len(runs), figsize=(4 * len(runs), 3.2), squeeze=False)
+    for ax, (task, items) in zip(axes[0], runs.items()):
+        for label, rows in items:
+            head = [(r["step"], r["train/loss_dp"]) for r in rows if "train/loss_dp" in r]
+            if head:
+                ax.plot(*zip(*head), label=label, lw=1)
+        ax.set_yscale("log")
+        ax.set_xlabel("head step")
+        ax.set_ylabel("diffusion loss")
+        ax.set_title(task.split("_")[-1].replace("-v0", ""), fontsize=10)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -20,16 +20,24 @@ import click
 @click.option("--episodes", "eval_episodes", type=click.IntRange(min=1), default=None,
               help="Evaluation episodes per model (default: the preset's).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Rollout processes.")
+@click.option("--obs-mode", default=None,
+              help="Observation mode of demos and evaluation (default: the preset's).")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
+              help="Override an estimator hyperparameter (JSON value), e.g. --set "
+                   "finetune_steps=8000. Use a fresh --out for each setting.")
 @click.option("--quiet", is_flag=True)
 def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
-          train_seeds: tuple, eval_episodes: int | None, workers: int | None, quiet: bool) -> None:
+          train_seeds: tuple, eval_episodes: int | None, workers: int | None,
+          obs_mode: str | None, overrides: tuple, quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
     from camp.bench import BenchConfig, run_bench
+    from cli.train import _parse_overrides
 
     cfg = BenchConfig(suite=suite, preset=preset, out=out, tasks=list(tasks),
                       methods=list(methods) or ["camp", "dp"], n_demos=n_demos,
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
-                      workers=workers)
+                      workers=workers, obs_mode=obs_mode,
+                      overrides=_parse_overrides(overrides))
     try:
         run_bench(cfg, progress=not quiet)
     except ValueError as e:

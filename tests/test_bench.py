@@ -9,20 +9,28 @@ from camp.bench import BenchConfig, markdown_table, run_bench
 
 def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
     cfg = BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
-                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0])
+                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0],
+                      obs_mode="keypoints", overrides={"lr": 0.002})
     summary = run_bench(cfg, progress=False)
     row = summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]
     assert row["n_demos"] == 2 and row["train_seeds"] == [0] and 0 <= row["success_rate"] <= 1
     assert row["paper"] == 56.0
     assert summary["command"].startswith("camp-cli bench --suite memory-t --preset smoke")
+    assert "--obs-mode keypoints --set lr=0.002" in summary["command"]
+    assert (tmp_path / "demos" / "MemoryT_MultiGoals-v0__keypoints__2.h5").exists()
+    model_cfg = json.loads((tmp_path / "models" / "MemoryT_MultiGoals-v0__dp__2__s0"
+                            / "config.json").read_text())
+    assert model_cfg["config"]["lr"] == 0.002
     written = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*") if p.is_file()
-               and p.name not in ("summary.json", "summary.md", "summary.png")}
+               and p.name not in ("summary.json", "summary.md", "summary.png",
+                                  "training_curves.png")}
     capsys.readouterr()
     run_bench(cfg, progress=False)
     log = capsys.readouterr().out
     assert "demonstrations exist" in log and "trained model exists" in log and "evaluation exists" in log
     assert all(p.stat().st_mtime_ns == t for p, t in written.items())
     assert (tmp_path / "summary.png").stat().st_size > 0
+    assert (tmp_path / "training_curves.png").stat().st_size > 0
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
 
 
