@@ -35,9 +35,9 @@ class PushPlanner:
         Seed of the candidate set. Every :meth:`plan` call draws its candidates afresh from this
         seed, so the same situation (state and goal) always gets the same push: a consistent
         demonstrator, whose actions a policy can learn as a function of what it sees. (Candidates
-        drawn from one running generator made near-identical states of two demonstrations get
-        pushes a median 29 px apart on Multi-Goals, against 8 px with a fixed set;
-        ``docs/results/memory_t/README.md``.)
+        drawn from one running generator gave near-identical states of two Multi-Goals
+        demonstrations pushes a median 24.5 px apart, against 6.9 px with a fixed set;
+        ``scripts/demo_consistency.py``.)
     """
 
     def __init__(self, n_blocks: int, statics: Sequence[StaticBox], candidate_seed: int = 0):
