@@ -4,6 +4,7 @@
 
 writes ``docs/results/<name>.json`` (the summary, in the shape the issue asks for),
 ``<name>.md`` (the table), ``<name>.png`` (the bar plot), ``<name>_training_curves.png`` and
+``<name>_outcomes.md`` (successes, time-outs and failure modes per model),
 ``<name>/evals/*.json`` (every evaluation, with per-episode seeds, outcomes and failure modes)
 and the first ``--videos`` rollout videos of every model (green border: success).
 The evaluations are what ``camp-cli bench`` checks to skip finished steps: copy them back into
@@ -13,8 +14,30 @@ a run folder's ``evals/`` to resume a reproduction across machines or sessions.
 from __future__ import annotations
 
 import argparse
+import collections
+import json
 import shutil
 from pathlib import Path
+
+
+def outcome_table(evals: list[Path]) -> str:
+    """Markdown: per evaluation, successes, time-outs and each task failure mode, and the mean
+    steps: whether a policy lacked the skill (time-outs) or the memory (the task's failure)."""
+    rows, modes = [], set()
+    for f in evals:
+        r = json.loads(f.read_text())
+        eps = r["episodes"]
+        fails = collections.Counter(e["failure"] for e in eps if e["failure"] is not None)
+        timeouts = sum(1 for e in eps if not e["success"] and e["failure"] is None)
+        modes |= set(fails)
+        rows.append((f.stem, r["n_success"], len(eps), timeouts, fails, r["mean_steps"]))
+    modes = sorted(modes)
+    head = "| model | success | time-outs | " + "".join(f"`{m}` | " for m in modes) + "mean steps |"
+    lines = [head, "|---|---|---|" + "---|" * len(modes) + "---|"]
+    for name, ok, n, to, fails, steps in rows:
+        cells = "".join(f"{fails.get(m, 0)} | " for m in modes)
+        lines.append(f"| {name} | {ok}/{n} | {to} | {cells}{steps:.0f} |")
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -39,6 +62,8 @@ def main() -> None:
     for f in sorted((run / "evals").glob("*.json")):
         shutil.copyfile(f, evals / f.name)
     print(f"{evals}/ ({len(list(evals.glob('*.json')))} evaluations)")
+    (dest / f"{args.name}_outcomes.md").write_text(outcome_table(sorted(evals.glob("*.json"))))
+    print(dest / f"{args.name}_outcomes.md")
     for model in sorted((run / "videos").glob("*")):
         keep = sorted(model.glob("*.mp4"))[: args.videos]
         for f in keep:
