@@ -209,7 +209,9 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
             args += f" --episodes {cfg.eval_episodes}"
         if cfg.obs_mode:
             args += f" --obs-mode {cfg.obs_mode}"
-        args += "".join(f" --set {k}={v}" for k, v in cfg.overrides.items())
+        # JSON values, as --set parses them (a list must not carry spaces into the shell line)
+        args += "".join(f" --set {k}={json.dumps(v, separators=(',', ':'))}"
+                        for k, v in cfg.overrides.items())
         summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
         summary["overrides"] = dict(cfg.overrides)
         summary["command"] = f"camp-cli bench {args}"
