@@ -119,3 +119,39 @@ def test_planner_draws_fresh_candidates_only_when_asked():
     rng = np.random.default_rng(7)
     fresh = [planner.plan(state, 0, 0.3, cost, rng=rng, n_samples=8)[0] for _ in range(3)]
     assert any(f != fresh[0] for f in fresh[1:])
+
+
+def test_closed_loop_push_goes_on_only_while_it_pays():
+    from pusht_tasks.experts.planner import Push, PushPlanner, cog_distance_cost
+
+    env = pusht_tasks.make_env("MemoryT/PushT-v0")
+    env.reset(seed=0)
+    u = env.unwrapped
+    cx, cy = u.sim.block_cog(0)
+    state = u.sim.physical_state()
+    state[0:2] = (cx - 90.0, cy)  # the pusher left of the T's centre of gravity, at rest
+    state[2:4] = 0.0
+    planner = PushPlanner(1, u.sim.statics)
+    push = Push(approach=[], start=(cx - 90.0, cy), direction=(1.0, 0.0), speed=20.0, steps=0)
+    # a target to the right: pushing right pays; a target to the left: it does not
+    assert planner.push_continues(state, push, 0, cog_distance_cost(0, (cx + 150.0, cy))) \
+        == push.target(1)
+    assert planner.push_continues(state, push, 0, cog_distance_cost(0, (cx - 150.0, cy))) is None
+
+
+def test_pushes_are_planned_then_continued_closed_loop():
+    """The expert's pushes run at least their planned length and end on the lookahead."""
+    env = pusht_tasks.make_env("MemoryT/MultiGoals-v0")
+    expert = pusht_tasks.make_expert(env)
+    obs, info = env.reset(seed=0)
+    expert.reset()
+    extended = 0
+    for _ in range(150):
+        before = expert._push
+        obs, _, term, trunc, info = env.step(expert.act(obs, info))
+        if before is not None and expert._push is before and not expert._queue \
+                and expert._pushed > before.steps:
+            extended += 1
+        if term or trunc:
+            break
+    assert info["is_success"] and extended > 0

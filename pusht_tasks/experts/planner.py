@@ -11,6 +11,7 @@ so recorded actions replay exactly without the expert.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -20,6 +21,24 @@ from pusht_tasks.core import AGENT_RADIUS, TEE_RADIUS, Sim, StaticBox, tee_cog, 
 CLEAR_RADIUS = TEE_RADIUS + AGENT_RADIUS + 12.0  # a pusher this far from the CoG cannot touch
 ARC_STEP = 0.55       # radians of travel around the block per control step
 CostFn = Callable[[Sim, np.ndarray], float]
+
+
+@dataclass(frozen=True)
+class Push:
+    """The chosen primitive, for closed-loop execution: the approach (retreat, travel, drop-in),
+    then a push along ``direction`` from ``start`` at ``speed`` px/step, planned ``steps`` long."""
+
+    approach: list
+    start: tuple
+    direction: tuple
+    speed: float
+    steps: int
+
+    def target(self, k: int) -> tuple:
+        """Pusher target of push step ``k`` (1-based), clipped to the workspace."""
+        x = self.start[0] + self.direction[0] * self.speed * k
+        y = self.start[1] + self.direction[1] * self.speed * k
+        return (min(max(x, 0.0), 512.0), min(max(y, 0.0), 512.0))
 
 
 class PushPlanner:
@@ -43,6 +62,7 @@ class PushPlanner:
     def __init__(self, n_blocks: int, statics: Sequence[StaticBox], candidate_seed: int = 0):
         self.sim = Sim(n_blocks, statics)
         self.candidate_seed = int(candidate_seed)
+        self.last_push: Push | None = None  # the best candidate of the last plan() call
 
     # --- rollouts ------------------------------------------------------------------------------
     def _load(self, state: np.ndarray) -> None:
@@ -139,7 +159,7 @@ class PushPlanner:
         """
         base = goal_dir + math.pi
         rng = rng if rng is not None else np.random.default_rng(self.candidate_seed)
-        best, best_cost = None, math.inf
+        best, best_cost, best_push = None, math.inf, None
         for k in range(n_samples):
             if k < n_samples * 3 // 4:
                 phi = base + rng.uniform(-spread, spread) * (0.0 if k == 0 else 1.0)
@@ -152,7 +172,25 @@ class PushPlanner:
             c = self.rollout(state, acts, cost) + time_cost * len(acts)
             if c < best_cost:
                 best, best_cost = acts, c
+                best_push = Push(approach=acts[: len(acts) - n], start=acts[len(acts) - n - 1],
+                                 direction=(-math.cos(phi), -math.sin(phi)), speed=sp, steps=n)
+        self.last_push = best_push
         return best, best_cost
+
+    def push_continues(self, state: np.ndarray, push: "Push", done: int, cost: CostFn,
+                       lookahead: int = 3, min_gain: float = 0.5) -> tuple | None:
+        """The next push target if pushing on along ``push`` still pays, else None.
+
+        After ``done`` push steps, rolls out the next ``lookahead`` ones from the *current*
+        state; the push goes on while they lower the cost by at least ``min_gain``. This makes
+        the end of a push a function of what is there to see (block, pusher, their motion)
+        rather than of a step count drawn when the push was planned, which a policy looking
+        at the scene could not know.
+        """
+        ahead = [push.target(done + j) for j in range(1, lookahead + 1)]
+        if self.rollout(state, ahead, cost) < self.rollout(state, [], cost) - min_gain:
+            return ahead[0]
+        return None
 
 
 WALL_MARGIN = 5.0  # a T closer than this to the boundary walls is hard to push back out

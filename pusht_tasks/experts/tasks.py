@@ -25,15 +25,26 @@ from pusht_tasks.core import AGENT_RADIUS, PUSHT_GOAL_POSE, tee_cog, tee_coverag
 from pusht_tasks.experts.planner import PushPlanner, cog_distance_cost
 
 STUCK_MARGIN = 1.0  # a replan whose cost fell by less than this since the last one is "stuck"
+MAX_PUSH_STEPS = 30  # a closed-loop push replans after this many push steps at the latest
 
 
 class _Expert:
-    """Shared episode bookkeeping: seeding, the action queue, sub-goal driven replanning."""
+    """Shared episode bookkeeping: seeding, the action queue, sub-goal driven replanning.
+
+    ``closed_loop_push`` (the default): a planned push is executed as planned, then goes on
+    while a short lookahead says it still lowers the cost, so that most pushes end where pushing
+    stops paying (visible) rather than after the planned step count (not visible). False gives
+    the earlier expert, which always stopped at the planned count.
+    """
+
+    closed_loop_push = True
 
     def __init__(self, env):
         self.env = env.unwrapped
         self._seed = None
         self._queue: list = []
+        self._push = None     # the push being executed (closed loop once its queue is empty)
+        self._pushed = 0      # push steps done on it
         self._needs_init = True
         self._last_elapsed = -1
 
@@ -49,6 +60,7 @@ class _Expert:
         self.env = env.unwrapped
         self._last_elapsed = self.env._elapsed
         self._queue = []
+        self._push = None
         self._goal = None
 
     def _begin(self) -> None:
@@ -59,6 +71,7 @@ class _Expert:
         self.rng = np.random.default_rng(seed)
         self.planner = PushPlanner(u.n_blocks, self._planner_statics())
         self._queue = []
+        self._push = None
         self._goal = None
         self._plan_start_cost = None
         self._init_task()
@@ -93,7 +106,18 @@ class _Expert:
         if key != self._goal:
             self._goal = key
             self._queue = []
+            self._push = None
             self._plan_start_cost = None
+        if not self._queue and self._push is not None:
+            # pushing, closed loop: go on while it still pays (see PushPlanner.push_continues)
+            nxt = None
+            if self._pushed < MAX_PUSH_STEPS:
+                nxt = self.planner.push_continues(u.sim.physical_state(), self._push,
+                                                  self._pushed, self._cost(block, target))
+            if nxt is not None:
+                self._pushed += 1
+                return np.array(nxt, dtype=np.float32)
+            self._push = None
         if not self._queue:
             state = u.sim.physical_state()
             cx, cy = u.sim.block_cog(block)
@@ -108,6 +132,9 @@ class _Expert:
                                         rng=self.rng if stuck else None, **self._plan_kwargs(d))
             self._plan_start_cost = now
             self._queue = list(acts)
+            if self.closed_loop_push:
+                self._push = self.planner.last_push
+                self._pushed = self._push.steps
         return np.array(self._queue.pop(0), dtype=np.float32)
 
 
@@ -169,7 +196,12 @@ class SwapExpert(_Expert):
 
 
 class FindTrackExpert(_Expert):
-    """Tries the tracks in a random order; backs out of a blocked one and never retries it."""
+    """Tries the tracks in a random order; backs out of a blocked one and never retries it.
+
+    Pushes stop at their planned step count: pushed on closed loop, the T slid into a blocked
+    mouth it had already tried in 2 of 12 episodes (seeds 0-11)."""
+
+    closed_loop_push = False
 
     STAGE_Y = 402.0
 
