@@ -68,8 +68,9 @@ BENCH_PRESETS: dict[str, BenchPreset] = {
     # minutes on 2 cores: the README's end-to-end run
     "smoke": BenchPreset(n_demos=10, eval_episodes=5, train_seeds=[0], policy_preset="smoke",
                          obs_mode="keypoints"),
-    # the CPU reproduction: about an hour per model on state observations
-    "cpu": BenchPreset(n_demos=200, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="cpu",
+    # the CPU reproduction: under an hour per model; 320 demos, as the paper's Multi-Goals
+    # headline (its data-scaling curve tops out at 320 with 94%)
+    "cpu": BenchPreset(n_demos=320, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="cpu",
                        workers=2, obs_mode="keypoints"),
     # the paper's scale (a GPU machine)
     "paper": BenchPreset(n_demos=320, eval_episodes=50, train_seeds=[0, 1, 2], policy_preset="paper",

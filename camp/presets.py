@@ -7,11 +7,13 @@ value, and an explicit parameter overrides it (``CAMP(preset="cpu", finetune_ste
     Seconds on a laptop core: tiny networks and a few dozen steps. For tests and the README's
     end-to-end run; it learns only the simplest tasks.
 ``cpu``
-    A budget that shows the method working on 2 CPU cores within about an hour per model on
-    ``state`` observations: the paper's memory sizes (d_h 64, K 32, d_m 32, K_q 128, H 8), a
-    U-Net of ~1.1M parameters instead of ~65M (``(32, 64, 128)``: a 16-step DDIM chunk in
-    ~25 ms at batch 1 on one core; ``spec/platform.md``), fewer steps and larger
-    learning rates than the paper.
+    A budget for 2 CPU cores, under an hour per model on low-dimensional observations (one
+    thread: DP ~22 min, CAMP ~30 min on Multi-Goals): the paper's memory sizes (d_h 64, K 32,
+    d_m 32, K_q 128, H 8), a U-Net of ~1.3M parameters instead of ~65M (``(32, 64, 128)``: a
+    16-step DDIM chunk in ~25 ms at batch 1 on one core; ``spec/platform.md``), head batches of
+    64 instead of 256 for 3x the steps in a little more time (a step costs 40 ms at 64 and
+    110 ms at 256 on one thread; Multi-Goals CAMP, 200 demos: 26% after 8k steps at 256, 36%
+    after 24k at 64), and larger learning rates than the paper.
 ``paper``
     The paper's hyperparameters (its appendix table): d_h 64, K 32, d_m 32, batch 16 episodes for
     memory pretraining, K_q 128, beta 0.25, H 8, DDPM 100 / DDIM 16, EMA power 0.75, batch 256,
@@ -46,8 +48,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {**_COMMON, "image_crop": 0.9},
     "cpu": {**_COMMON,
             "down_dims": (32, 64, 128), "step_embed_dim": 64, "encoder_width": 32,
-            "pretrain_steps": 3000, "warmup_steps": 4000, "finetune_steps": 4000,
-            "pretrain_lr": 1e-3, "lr": 3e-4, "lr_warmup_steps": 200, "log_every": 50},
+            "pretrain_steps": 3000, "warmup_steps": 12000, "finetune_steps": 12000,
+            "batch_size": 64, "pretrain_lr": 1e-3, "lr": 3e-4, "lr_warmup_steps": 200,
+            "log_every": 50},
     "smoke": {**_COMMON,
               "hidden_dim": 32, "num_coefficients": 16, "codebook_size": 32, "code_dim": 16,
               "lowdim_feature_dim": 16, "image_feature_dim": 16, "encoder_width": 8,
