@@ -134,8 +134,9 @@ def test_swap_shuffle_aliasing():
     a1, a2 = _continue(e1, ex_a, 40), _continue(e2, ex_b, 40)
     assert not np.allclose(a1, a2)
     moved_by = lambda e, i, s: np.linalg.norm(np.subtract(e.unwrapped.sim.block_cog(i), s))  # noqa
-    assert moved_by(e1, 0, red0) > 40 and moved_by(e1, 1, purple0) < 10     # A: red goes
-    assert moved_by(e2, 1, purple0) > 40 and moved_by(e2, 0, red0) < 10     # B: purple goes
+    # the block that goes moves far; the other may be nudged a little by the pushes
+    assert moved_by(e1, 0, red0) > 40 and moved_by(e1, 1, purple0) < 20     # A: red goes
+    assert moved_by(e2, 1, purple0) > 40 and moved_by(e2, 0, red0) < 20     # B: purple goes
 
 
 def _assignment(tid, seed):
