@@ -19,9 +19,13 @@ memory input, the observation history (DP), the queue and the step counter, per 
 arrays; rows never mix. ``episode_start[i]`` resets row ``i``.
 
 Randomness at inference. ``deterministic=True`` draws each chunk's initial noise from a
-generator seeded by ``(seed, t)`` of that row: the same observations give the same actions, in a
-batch or alone, before and after save/load. ``deterministic=False`` draws from the estimator's
-own generator (seeded by ``seed`` at fit/load), so rollouts differ.
+generator seeded by ``(seed, t, noise_key)`` of that row: the same observations give the same
+actions, in a batch or alone, before and after save/load. ``state["noise_key"]`` (0 unless set)
+tells episodes apart: with one key for all, every episode would draw the same noise at the same
+step and so make the same choice wherever the demonstrations were multimodal (which goal
+first). :meth:`RolloutPolicy.reset` takes the episode seed as the key, and the evaluator passes
+it. ``deterministic=False`` draws from the estimator's own generator (seeded by ``seed`` at
+fit/load), so rollouts differ.
 """
 
 from __future__ import annotations
@@ -80,10 +84,9 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def _seed_for(seed: int, t: int) -> int:
-    return int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(t)]).generate_state(1,
-                                                                                       np.uint64)[0]
-               % (2 ** 63 - 1))
+def _seed_for(seed: int, t: int, key: int = 0) -> int:
+    entropy = [int(seed) & 0xFFFFFFFF, int(t)] + ([int(key) & 0xFFFFFFFF] if key else [])
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] % (2 ** 63 - 1))
 
 
 class CAMP:
@@ -494,7 +497,7 @@ class CAMP:
         a = self.spec_["action_dim"]
         state = {"t": np.zeros(n, np.int64), "queue": np.zeros((n, cfg["n_action_steps"], a),
                                                                np.float32),
-                 "queue_len": np.zeros(n, np.int64)}
+                 "queue_len": np.zeros(n, np.int64), "noise_key": np.zeros(n, np.int64)}
         if net.use_memory:
             shape = (n, cfg["num_layers"], cfg["hidden_dim"])
             state["h"] = np.zeros(shape, np.float32)
@@ -505,11 +508,12 @@ class CAMP:
                                          np.float32)
         return state
 
-    def _noise(self, rows: np.ndarray, t: np.ndarray, deterministic: bool) -> torch.Tensor:
+    def _noise(self, rows: np.ndarray, t: np.ndarray, keys: np.ndarray,
+               deterministic: bool) -> torch.Tensor:
         shape = (self.config_["horizon"], self.spec_["action_dim"])
         if deterministic:
             out = [torch.randn(shape, generator=torch.Generator().manual_seed(
-                _seed_for(self.seed, int(t[r])))) for r in rows]
+                _seed_for(self.seed, int(t[r]), int(keys[r])))) for r in rows]
             noise = torch.stack(out)
         else:
             noise = torch.randn((len(rows),) + shape, generator=self._noise_gen)
@@ -552,7 +556,8 @@ class CAMP:
                      else np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (n,)))
         fresh = self.initial_state(n)
         for k in state:
-            state[k][start] = fresh[k][start]
+            if k != "noise_key":  # the caller's key survives an episode start
+                state[k][start] = fresh[k][start]
         t = state["t"]
         dev = self.device_
         with torch.inference_mode():
@@ -581,7 +586,7 @@ class CAMP:
             if len(need):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if code is None else code[rows])
-                chunk = net.head.sample(cond, self._noise(need, t, deterministic),
+                chunk = net.head.sample(cond, self._noise(need, t, state["noise_key"], deterministic),
                                         self._head_forward())
                 raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
@@ -735,11 +740,16 @@ class RolloutPolicy:
         self.deterministic = deterministic
         self.state: dict[str, np.ndarray] | None = None
 
-    def reset(self) -> None:
-        """Forget everything: the next ``act`` starts a fresh episode."""
+    def reset(self, seed: int | None = None) -> None:
+        """Forget everything: the next ``act`` starts a fresh episode. ``seed`` (the episode's,
+        say) keys the deterministic noise, so that episodes do not all draw the same."""
         self.state = None
+        self._key = 0 if seed is None else int(seed)
 
     def act(self, obs: Any) -> np.ndarray:
         """The action for this observation."""
+        if self.state is None and getattr(self, "_key", 0):
+            self.state = self.estimator.initial_state(1)
+            self.state["noise_key"][:] = self._key
         action, self.state = self.estimator.predict(obs, self.state, None, self.deterministic)
         return action

@@ -9,6 +9,7 @@ A policy is anything with ``reset()`` and ``act(obs) -> action``, or an estimato
 
 from __future__ import annotations
 
+import inspect
 import json
 import math
 import multiprocessing as mp
@@ -99,8 +100,12 @@ def _as_rollout_policy(policy: Any) -> Any:
 
 def rollout(policy: Any, env, seed: int, video: str | Path | None = None,
             max_steps: int | None = None) -> EpisodeResult:
-    """One episode of ``policy`` in ``env`` from ``reset(seed=seed)``; the policy is reset first."""
-    policy.reset()
+    """One episode of ``policy`` in ``env`` from ``reset(seed=seed)``; the policy is reset first
+    (with the episode seed, where its ``reset`` takes one: it keys a CAMP policy's noise)."""
+    if "seed" in inspect.signature(policy.reset).parameters:
+        policy.reset(seed=seed)
+    else:
+        policy.reset()
     obs, info = env.reset(seed=seed)
     frames = [env.render()] if video else []
     success_once, failure, steps = False, None, 0

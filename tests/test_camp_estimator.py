@@ -144,6 +144,25 @@ def test_rows_do_not_leak_and_episode_start_resets(fitted):
     np.testing.assert_allclose(first, a_pos, atol=1e-6)
 
 
+def test_noise_key_tells_episodes_apart(fitted):
+    """Deterministic noise is keyed by the episode: the same seed replays, another key draws
+    other chunks (else every evaluation episode would make the same multimodal choice)."""
+    obs = cue_observations(1)[:8]
+    pol = fitted.as_policy()
+    runs = {}
+    for key in (11, 11, 12):
+        pol.reset(seed=key)
+        runs.setdefault(key, []).append(np.stack([pol.act({"state": o}) for o in obs]))
+    np.testing.assert_array_equal(runs[11][0], runs[11][1])
+    assert not np.allclose(runs[11][0], runs[12][0])
+    # the key survives an episode start in predict
+    state = fitted.initial_state(1)
+    state["noise_key"][:] = 12
+    a, state = fitted.predict({"state": obs[:1]}, state, episode_start=np.ones(1, bool))
+    assert state["noise_key"][0] == 12
+    np.testing.assert_allclose(a[0], runs[12][0][0], atol=1e-6)
+
+
 def test_stochastic_predict_differs(fitted):
     obs = cue_observations(1)[0]
     a1, _ = fitted.predict({"state": obs}, deterministic=False)
