@@ -9,6 +9,11 @@ prediction, per flag). If (a) is no better than (c), the head cannot use what th
 
     python scripts/probe_memory.py --model RUN/models/TASK__camp__200__s0 \
         --demos RUN/demos/TASK__keypoints__200.h5 --hidden 10:13
+
+``--rollouts N`` also scores the ``h_t`` probe on the policy's own closed-loop episodes
+(evaluation seeds, the flags read from the env's ``get_state()``): a memory that knows the
+flags on the demonstrations but not on its own rollouts has been driven off its training
+distribution by the policy's trajectories.
 """
 
 from __future__ import annotations
@@ -29,6 +34,9 @@ def main() -> None:
     ap.add_argument("--demos", required=True)
     ap.add_argument("--hidden", required=True,
                     help="START:STOP slice of env_states holding the hidden flags (0/1)")
+    ap.add_argument("--obs-mode", default="keypoints", help="the model's observation mode")
+    ap.add_argument("--rollouts", type=int, default=0,
+                    help="also score the h_t probe on this many closed-loop episodes")
     args = ap.parse_args()
     lo, hi = (int(v) for v in args.hidden.split(":"))
     est = load_estimator(args.model, device="cpu")
@@ -64,6 +72,38 @@ def main() -> None:
         w, *_ = np.linalg.lstsq(X[train], y[train], rcond=None)
         acc = ((X[~train] @ w > 0.5) == (y[~train] > 0.5)).mean(0)
         print(f"{name:>12}: held-out accuracy per flag {acc.round(3)}  mean {acc.mean():.3f}")
+        if name == "lstm h_t":
+            w_h = w
+    if args.rollouts:
+        Xr, yr = rollout_hidden(est, spec["env_id"], args.rollouts, lo, hi, args.obs_mode)
+        acc = ((Xr @ w_h > 0.5) == (yr > 0.5)).mean(0)
+        print(f"{'h_t, rollouts':>12}: accuracy per flag {acc.round(3)}  mean {acc.mean():.3f} "
+              f"({len(yr)} steps; flags' base rate {yr.mean(0).round(2)}; always guessing the "
+              f"commoner value scores {np.maximum(yr.mean(0), 1 - yr.mean(0)).round(2)})")
+
+
+def rollout_hidden(est, env_id: str, episodes: int, lo: int, hi: int, obs_mode: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """``[h_t, 1]`` rows and the true flags at every step of closed-loop episodes."""
+    from camp import envs
+    from camp.evaluation import EVAL_SEED_OFFSET
+
+    env = envs.make_env(env_id, obs_mode=obs_mode)
+    policy = est.as_policy()
+    feats, flags = [], []
+    for k in range(episodes):
+        seed = EVAL_SEED_OFFSET + k
+        obs, _ = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        while True:
+            flags.append(np.asarray(env.unwrapped.get_state()).reshape(-1)[lo:hi])
+            action = policy.act(obs)
+            feats.append(policy.state["h"][0, -1].copy())  # top layer: what this step's code saw
+            obs, _, term, trunc, _ = env.step(action)
+            if term or trunc:
+                break
+    X = np.array(feats)
+    return np.concatenate([X, np.ones((len(X), 1))], 1), np.array(flags)
 
 
 if __name__ == "__main__":
