@@ -586,8 +586,8 @@ class CAMP:
             if len(need):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if code is None else code[rows])
-                chunk = net.head.sample(cond, self._noise(need, t, state["noise_key"], deterministic),
-                                        self._head_forward())
+                noise = self._noise(need, t, state["noise_key"], deterministic)
+                chunk = net.head.sample(cond, noise, self._head_forward())
                 raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
                 state["queue_len"][need] = cfg["n_action_steps"]
@@ -739,6 +739,7 @@ class RolloutPolicy:
         self.estimator = estimator
         self.deterministic = deterministic
         self.state: dict[str, np.ndarray] | None = None
+        self._key = 0
 
     def reset(self, seed: int | None = None) -> None:
         """Forget everything: the next ``act`` starts a fresh episode. ``seed`` (the episode's,
@@ -748,7 +749,7 @@ class RolloutPolicy:
 
     def act(self, obs: Any) -> np.ndarray:
         """The action for this observation."""
-        if self.state is None and getattr(self, "_key", 0):
+        if self.state is None and self._key:
             self.state = self.estimator.initial_state(1)
             self.state["noise_key"][:] = self._key
         action, self.state = self.estimator.predict(obs, self.state, None, self.deterministic)

@@ -132,7 +132,7 @@ def test_closed_loop_push_goes_on_only_while_it_pays():
     state[0:2] = (cx - 90.0, cy)  # the pusher left of the T's centre of gravity, at rest
     state[2:4] = 0.0
     planner = PushPlanner(1, u.sim.statics)
-    push = Push(approach=[], start=(cx - 90.0, cy), direction=(1.0, 0.0), speed=20.0, steps=0)
+    push = Push(start=(cx - 90.0, cy), direction=(1.0, 0.0), speed=20.0, steps=0)
     # a target to the right: pushing right pays; a target to the left: it does not
     assert planner.push_continues(state, push, 0, cog_distance_cost(0, (cx + 150.0, cy))) \
         == push.target(1)

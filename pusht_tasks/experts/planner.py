@@ -25,10 +25,9 @@ CostFn = Callable[[Sim, np.ndarray], float]
 
 @dataclass(frozen=True)
 class Push:
-    """The chosen primitive, for closed-loop execution: the approach (retreat, travel, drop-in),
-    then a push along ``direction`` from ``start`` at ``speed`` px/step, planned ``steps`` long."""
+    """The push of the chosen primitive, for closed-loop execution: along ``direction`` from
+    ``start`` (the drop-in point) at ``speed`` px/step, planned ``steps`` long."""
 
-    approach: list
     start: tuple
     direction: tuple
     speed: float
@@ -172,7 +171,7 @@ class PushPlanner:
             c = self.rollout(state, acts, cost) + time_cost * len(acts)
             if c < best_cost:
                 best, best_cost = acts, c
-                best_push = Push(approach=acts[: len(acts) - n], start=acts[len(acts) - n - 1],
+                best_push = Push(start=acts[len(acts) - n - 1],
                                  direction=(-math.cos(phi), -math.sin(phi)), speed=sp, steps=n)
         self.last_push = best_push
         return best, best_cost
