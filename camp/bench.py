@@ -106,6 +106,13 @@ class BenchConfig:
     # estimator hyperparameters on top of the preset's (``{"finetune_steps": 8000}``); a run
     # folder holds one setting: resuming with other overrides would mix models, so use a new --out
     overrides: dict = field(default_factory=dict)
+    # DART-style noise in the demonstrations (camp.demos.ActionNoise); its demos get their own file
+    action_noise: float = 0.0
+
+
+def _noise_tag(action_noise: float) -> str:
+    """File-name part of a noise-injected setting (none for clean demonstrations)."""
+    return f"__noise{action_noise:g}" if action_noise > 0 else ""
 
 
 def _log(msg: str) -> None:
@@ -134,17 +141,18 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
 
     for task in tasks:
         tag = task.replace("/", "_")
-        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}.h5"
+        noise_tag = _noise_tag(cfg.action_noise)
+        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
         if json_path_for(demos).exists():
             _log(f"{task}: demonstrations exist ({demos})")
         else:
             _log(f"{task}: collecting {n_demos} demonstrations")
             collect_demonstrations(task, n_demos, DEMO_SEED, demos, obs_mode=obs_mode,
-                                   progress=progress)
+                                   progress=progress, action_noise=cfg.action_noise)
         demo_seeds = [ep.seed for ep in load_dataset(demos)]
         for method in cfg.methods:
             for seed in seeds:
-                name = f"{tag}__{method}__{n_demos}__s{seed}"
+                name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
                 model_dir = out / "models" / name
                 if (model_dir / "config.json").exists():
                     _log(f"{name}: trained model exists")
@@ -164,6 +172,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                                       workers=workers, progress=progress,
                                       video_dir=out / "videos" / name, n_videos=2)
                 res.config["n_demos"] = n_demos
+                res.config["action_noise"] = cfg.action_noise
                 res.save(eval_path)
                 _log(f"{name}: success {100 * res.success_rate:.0f}%")
     summary = summarize(out, tasks, cfg.methods, seeds, n_demos, cfg)
@@ -174,6 +183,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
               cfg: BenchConfig | None = None) -> dict:
     """Aggregate the evaluation JSONs into the summary JSON, a markdown table and a bar plot."""
     summary: dict[str, Any] = {"tasks": {}}
+    noise_tag = _noise_tag(cfg.action_noise if cfg is not None else 0.0)
     for task in tasks:
         tag = task.replace("/", "_")
         row = {}
@@ -181,7 +191,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
             rates, n_succ, n_eps = [], 0, 0
             done_seeds = []
             for seed in seeds:
-                path = out / "evals" / f"{tag}__{method}__{n_demos}__s{seed}.json"
+                path = out / "evals" / f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}.json"
                 if not path.exists():
                     continue
                 r = json.loads(path.read_text())
@@ -210,11 +220,14 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
             args += f" --episodes {cfg.eval_episodes}"
         if cfg.obs_mode:
             args += f" --obs-mode {cfg.obs_mode}"
+        if cfg.action_noise > 0:
+            args += f" --action-noise {cfg.action_noise:g}"
         # JSON values, as --set parses them (a list must not carry spaces into the shell line)
         args += "".join(f" --set {k}={json.dumps(v, separators=(',', ':'))}"
                         for k, v in cfg.overrides.items())
         summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
         summary["overrides"] = dict(cfg.overrides)
+        summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(markdown_table(summary, methods))

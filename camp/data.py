@@ -7,7 +7,10 @@ works on our 3D tasks and one loader serves every task:
     one group ``traj_<i>`` per episode, holding ``actions (T, A)``, ``obs`` (a dataset for an
     array observation or a group of datasets for a dict observation, ``T + 1`` rows: the
     observation before each action and the final one), ``env_states`` (``T + 1`` rows, a dataset
-    or nested groups), ``success``, ``terminated``, ``truncated`` and ``rewards`` (``T`` rows).
+    or nested groups), ``success``, ``terminated``, ``truncated`` and ``rewards`` (``T`` rows),
+    and, in noise-injected demonstrations only, ``expert_actions (T, A)``: what the expert
+    commanded at each step, while ``actions`` holds what was executed (the expert's action plus
+    the injected noise), so that replaying ``actions`` still reproduces the episode exactly.
 ``FILE.json``
     ``format`` (name and version), ``env_info`` (``env_id``, ``env_kwargs``,
     ``max_episode_steps``), ``episodes`` (per episode ``episode_id``, ``episode_seed``,
@@ -31,7 +34,10 @@ import h5py
 import numpy as np
 
 FORMAT_NAME = "camp-trajectory"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this loader reads: v1 is v2 without ``expert_actions`` (v2 added it; a v1 reader
+#: would have trained on the noisy executed actions of a noise-injected file, hence the bump).
+READABLE_VERSIONS = (1, 2)
 
 class DatasetError(ValueError):
     """A dataset file is missing, corrupt, of another format version, or inconsistent."""
@@ -49,6 +55,10 @@ class Episode:
         taking ``actions[t]``.
     actions
         ``(T, A)`` float32 actions, as sent to the environment (absolute targets).
+    expert_actions
+        ``(T, A)`` the expert's own actions where noise was injected into the executed ones
+        (DART-style demonstrations), else None. Policies learn to output these (the correction
+        from where the noise led) and remember ``actions`` (what the robot did).
     seed
         The ``reset(seed=...)`` that reproduces the episode, when known.
     success
@@ -65,12 +75,18 @@ class Episode:
     success: bool = True
     env_states: Any = None
     info: dict = field(default_factory=dict)
+    expert_actions: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.actions = np.asarray(self.actions, dtype=np.float32)
         if self.actions.ndim != 2:
             raise DatasetError(f"actions must be (T, A), got shape {self.actions.shape}")
         t = len(self.actions)
+        if self.expert_actions is not None:
+            self.expert_actions = np.asarray(self.expert_actions, dtype=np.float32)
+            if self.expert_actions.shape != self.actions.shape:
+                raise DatasetError(f"expert_actions has shape {self.expert_actions.shape}, "
+                                   f"actions {self.actions.shape}: they must match")
         for key, value in self.obs.items():
             if len(value) not in (t, t + 1):
                 raise DatasetError(
@@ -82,6 +98,11 @@ class Episode:
     def length(self) -> int:
         """Number of actions ``T``."""
         return len(self.actions)
+
+    @property
+    def label_actions(self) -> np.ndarray:
+        """The actions a policy should learn to output: the expert's where noise was injected."""
+        return self.actions if self.expert_actions is None else self.expert_actions
 
     def step_obs(self) -> dict[str, np.ndarray]:
         """Observations aligned with the actions: ``T`` rows each (the final one dropped)."""
@@ -202,8 +223,10 @@ class DatasetWriter:
                     rewards: np.ndarray | None = None, terminated: np.ndarray | None = None,
                     truncated: np.ndarray | None = None, success: np.ndarray | None = None,
                     seed: int | None = None, reset_kwargs: dict | None = None,
-                    extra: dict | None = None) -> int:
+                    extra: dict | None = None, expert_actions: np.ndarray | None = None) -> int:
         """Append one episode; per-step arrays have ``T`` rows, ``obs``/``env_states`` ``T + 1``.
+
+        ``expert_actions``: the expert's commands where ``actions`` (executed) carry injected noise.
 
         Returns the episode id.
         """
@@ -212,6 +235,11 @@ class DatasetWriter:
         eid = len(self.episodes)
         g = self._h5.create_group(f"traj_{eid}")
         g.create_dataset("actions", data=actions)
+        if expert_actions is not None:
+            expert_actions = np.asarray(expert_actions, dtype=np.float32)
+            if expert_actions.shape != actions.shape:
+                raise ValueError(f"expert_actions {expert_actions.shape} != actions {actions.shape}")
+            g.create_dataset("expert_actions", data=expert_actions)
         _write_tree(g, "obs", obs, self.compress_images)
         if env_states is not None:
             _write_tree(g, "env_states", env_states, False)
@@ -278,10 +306,10 @@ def read_meta(path: str | Path) -> dict:
     if fmt is None:
         # A ManiSkill-made trajectory (its RecordEpisode tool): same layout, no version stamp.
         meta["format"] = {"name": "maniskill", "version": None}
-    elif fmt.get("name") != FORMAT_NAME or fmt.get("version") != FORMAT_VERSION:
+    elif fmt.get("name") != FORMAT_NAME or fmt.get("version") not in READABLE_VERSIONS:
         raise DatasetError(
             f"{path} is format {fmt.get('name')} v{fmt.get('version')}, this camp reads "
-            f"{FORMAT_NAME} v{FORMAT_VERSION}: re-collect it, or use the camp version that wrote it "
+            f"{FORMAT_NAME} v{'/v'.join(map(str, READABLE_VERSIONS))}: re-collect it, or use the camp version that wrote it "
             f"({meta.get('versions', {}).get('camp', 'unknown')})")
     if "episodes" not in meta or "env_info" not in meta:
         raise DatasetError(f"{jpath} lacks 'episodes' or 'env_info'; not a trajectory index")
@@ -336,6 +364,7 @@ def load_dataset(path: str | Path | Dataset, episodes: int | None = None,
                                            f"it has {sorted(obs)}")
                     obs = {k: obs[k] for k in obs_keys}
                 actions = g["actions"][()]
+                labels = g["expert_actions"][()] if "expert_actions" in g else None
                 success = g["success"][()] if "success" in g else np.zeros(len(actions), bool)
                 states = _read_tree(g["env_states"]) if load_env_states and "env_states" in g else None
             except (OSError, KeyError) as e:
@@ -345,7 +374,7 @@ def load_dataset(path: str | Path | Dataset, episodes: int | None = None,
                                    f"the .h5 holds {len(actions)} actions")
             ep = Episode(obs=obs, actions=actions, seed=entry.get("episode_seed"),
                          success=bool(success[-1]) if len(success) else bool(entry.get("success")),
-                         env_states=states, info=dict(entry))
+                         env_states=states, info=dict(entry), expert_actions=labels)
             out.append(ep)
     env = meta["env_info"]
     return Dataset(out, env.get("env_id"), dict(env.get("env_kwargs") or {}), meta)

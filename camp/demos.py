@@ -5,6 +5,12 @@ successful episodes, recording the observation, the action and the full simulato
 step. Replay re-runs an episode from its seed with the recorded actions and checks, step by step,
 that the simulator reaches exactly the recorded states: that is what makes a demonstration file a
 faithful record (and what a teleoperation log replayed through the simulator has to satisfy).
+
+Noise injection (``action_noise``, DART: Laskey et al., 2017). A clean expert only ever shows the
+states of its own trajectories; a learned policy drifts off them and then has no data. With noise,
+the executed action is the expert's plus a slowly varying offset, and the expert, acting on the
+state it finds itself in, shows how to recover. The file records both: ``actions`` (executed, so
+replay stays exact) and ``expert_actions`` (the labels a policy learns).
 """
 
 from __future__ import annotations
@@ -65,17 +71,62 @@ class CollectionSummary:
         return self.successes / max(self.attempts, 1)
 
 
-def run_episode(env, expert, seed: int, reset_options: dict | None = None) -> dict:
-    """Roll the expert out for one episode; returns the recorded arrays and the outcome."""
+#: step-to-step correlation of the injected noise: at 10 Hz control the offset persists for about
+#: a second, long enough to push the robot (and the object) off course; white noise of the same
+#: size is mostly filtered out by the controllers and teaches no recovery.
+NOISE_CORRELATION = 0.9
+
+
+class ActionNoise:
+    """AR(1) noise on executed actions, ``scale`` times the action range in stationary std.
+
+    Seeded per episode, so a collection with noise is as reproducible as one without.
+    """
+
+    def __init__(self, action_space: Any, scale: float, seed: int,
+                 correlation: float = NOISE_CORRELATION) -> None:
+        low = np.asarray(getattr(action_space, "low", np.nan), np.float64)
+        high = np.asarray(getattr(action_space, "high", np.nan), np.float64)
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+            raise ValueError("action_noise needs a bounded (Box) action space, to scale the noise "
+                             "to its range; collect this task with action_noise=0")
+        if low.ndim > 1 and low.shape[0] == 1:  # a batched space of one env (ManiSkill)
+            low, high = low[0], high[0]
+        if scale < 0:
+            raise ValueError(f"action_noise must be >= 0, got {scale}")
+        self.low, self.high = low, high
+        self.std = scale * (high - low)
+        self.rho = float(correlation)
+        self.rng = np.random.default_rng([int(seed), 0xDA27])
+        self.offset = self.std * self.rng.standard_normal(self.std.shape)
+
+    def __call__(self, action: np.ndarray) -> np.ndarray:
+        """The executed action for the expert's ``action`` (clipped to the action space)."""
+        out = np.clip(action + self.offset, self.low, self.high).astype(action.dtype)
+        self.offset = (self.rho * self.offset + np.sqrt(1.0 - self.rho ** 2) * self.std
+                       * self.rng.standard_normal(self.std.shape))
+        return out
+
+
+def run_episode(env, expert, seed: int, reset_options: dict | None = None,
+                action_noise: float = 0.0) -> dict:
+    """Roll the expert out for one episode; returns the recorded arrays and the outcome.
+
+    With ``action_noise > 0`` the executed actions carry :class:`ActionNoise` and the result also
+    holds ``expert_actions`` (the expert's own commands).
+    """
     obs, info = env.reset(seed=seed, options=reset_options)
     _reset_expert(expert, seed)
+    noise = ActionNoise(env.action_space, action_noise, seed) if action_noise > 0 else None
     observations, states = [_copy_obs(obs)], [_get_state(env)]
-    actions, rewards, terms, truncs, succ = [], [], [], [], []
+    actions, labels, rewards, terms, truncs, succ = [], [], [], [], [], []
     failure = None
     while True:
-        action = np.asarray(expert.act(obs, info), dtype=np.float32)
+        label = np.asarray(expert.act(obs, info), dtype=np.float32)
+        action = label if noise is None else noise(label)
         obs, reward, terminated, truncated, info = env.step(action)
         actions.append(action)
+        labels.append(label)
         observations.append(_copy_obs(obs))
         states.append(_get_state(env))
         rewards.append(float(reward))
@@ -86,7 +137,9 @@ def run_episode(env, expert, seed: int, reset_options: dict | None = None) -> di
         if terminated or truncated:
             break
     return {"obs": stack_steps(observations), "env_states": stack_steps(states),
-            "actions": np.stack(actions), "rewards": np.asarray(rewards),
+            "actions": np.stack(actions),
+            "expert_actions": np.stack(labels) if noise is not None else None,
+            "rewards": np.asarray(rewards),
             "terminated": np.asarray(terms), "truncated": np.asarray(truncs),
             "success": np.asarray(succ), "is_success": succ[-1], "failure": failure}
 
@@ -94,7 +147,8 @@ def run_episode(env, expert, seed: int, reset_options: dict | None = None) -> di
 def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Path,
                            obs_mode: str = "state", max_attempts: int | None = None,
                            env_kwargs: dict | None = None, progress: bool = True,
-                           make_env: Callable | None = None) -> CollectionSummary:
+                           make_env: Callable | None = None,
+                           action_noise: float = 0.0) -> CollectionSummary:
     """Collect ``episodes`` successful expert demonstrations of ``task_id`` into ``out`` (.h5).
 
     Parameters
@@ -111,6 +165,9 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
         Observation mode recorded (``state`` is fastest; images can be re-rendered on replay).
     max_attempts
         Give up after this many attempts (default: ``2 * episodes + 20``).
+    action_noise
+        Inject :class:`ActionNoise` of this size (a fraction of the action range, e.g. 0.02 is
+        ~10 px on Push-T) into the executed actions and record the expert's as labels; 0: none.
     """
     env_kwargs = dict(env_kwargs or {})
     env = (make_env or envs.make_env)(task_id, obs_mode=obs_mode, **env_kwargs)
@@ -121,20 +178,23 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
     attempts = 0
     source = {"task_id": task_id, "obs_mode": obs_mode, "env_kwargs": env_kwargs, "seed": seed,
               "expert": type(expert).__name__}
+    if action_noise > 0:
+        source["action_noise"] = {"scale": float(action_noise), "correlation": NOISE_CORRELATION}
     bar = tqdm(total=episodes, desc=f"collect {task_id}", unit="demo", disable=not progress)
     with DatasetWriter(out, env_id, rec_kwargs, max_steps, getattr(env.unwrapped, "control_mode", None),
                        source=source) as writer:
         while len(kept) < episodes and attempts < max_attempts:
             episode_seed = seed + attempts
             attempts += 1
-            ep = run_episode(env, expert, episode_seed)
+            ep = run_episode(env, expert, episode_seed, action_noise=action_noise)
             writer.expert = {"attempts": attempts, "successes": len(kept) + int(ep["is_success"])}
             if not ep["is_success"]:
                 bar.set_postfix(attempts=attempts, failed=attempts - len(kept) - 1)
                 continue
             writer.add_episode(ep["obs"], ep["actions"], ep["env_states"], ep["rewards"],
                                ep["terminated"], ep["truncated"], ep["success"],
-                               seed=episode_seed, reset_kwargs={"seed": episode_seed})
+                               seed=episode_seed, reset_kwargs={"seed": episode_seed},
+                               expert_actions=ep["expert_actions"])
             kept.append(episode_seed)
             bar.update(1)
             bar.set_postfix(attempts=attempts)

@@ -365,8 +365,10 @@ class CAMP:
         ds = self._load_dataset(dataset)
         spec = self._data_spec(ds, cfg)
         episodes = [ep for ep in ds.episodes if len(ep.actions) > 0]
-        # normalization over all steps
-        arrays = {"action": np.concatenate([np.asarray(ep.actions, np.float32) for ep in episodes])}
+        # normalization over all steps (executed and, where noise was injected, expert actions)
+        arrays = {"action": np.concatenate(
+            [np.asarray(a, np.float32) for ep in episodes
+             for a in (ep.actions, ep.expert_actions) if a is not None])}
         for k in spec["lowdim_keys"]:
             arrays[k] = np.concatenate([episode_obs(ep)[k].reshape(len(ep.actions), -1)
                                         for ep in episodes]).astype(np.float32)

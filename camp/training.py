@@ -6,7 +6,10 @@ a ``(start, length)`` slice. Row ``t`` of an episode pairs the observation befor
 with that action.
 
 * Action chunk at ``t``: ``a_t .. a_{t+H-1}``, past the episode end padded with the last action
-  (the robot holds its final target), as Diffusion Policy pads.
+  (the robot holds its final target), as Diffusion Policy pads. In noise-injected (DART-style)
+  demonstrations the chunk holds the expert's actions (``Episode.label_actions``), while the
+  memory's inputs and reconstruction targets stay the executed ``actions``: the head learns the
+  expert's correction, the memory remembers what the robot really did.
 * Observation history at ``t``: ``o_{t-n+1} .. o_t``, before the episode start padded with
   ``o_0``.
 * Memory target at ``t``: the coefficients of the edge-padded past window (see
@@ -149,6 +152,8 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         if t_len == 0:
             continue
         a = torch.as_tensor(normalizer.normalize("action", ep.actions))
+        labels = a if ep.expert_actions is None else torch.as_tensor(
+            normalizer.normalize("action", ep.expert_actions))
         parts = [normalizer.normalize(k, obs[k].reshape(t_len, -1)) for k in lowdim_keys]
         low.append(torch.as_tensor(np.concatenate(parts, axis=1) if parts
                                    else np.zeros((t_len, 0), np.float32)))
@@ -158,7 +163,7 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         acts.append(a)
         steps = torch.arange(t_len)
         ci = (steps[:, None] + torch.arange(horizon)[None, :]).clamp(max=t_len - 1)
-        chunks.append(a[ci])
+        chunks.append(labels[ci])
         hi = (steps[:, None] + torch.arange(-n_obs_steps + 1, 1)[None, :]).clamp(min=0)
         hist.append(hi + offset)
         if basis is not None:
@@ -231,6 +236,19 @@ def _cosine(optimizer: torch.optim.Optimizer, warmup: int, total: int):
     from diffusers.optimization import get_cosine_schedule_with_warmup
 
     return get_cosine_schedule_with_warmup(optimizer, min(warmup, max(total // 10, 1)), total)
+
+
+def _adamw(params: Any, lr: float, weight_decay: float) -> torch.optim.AdamW:
+    """AdamW with the fused kernel where this torch has it (CPU since 2.4), else ``foreach``.
+
+    Why: the update is a visible share of a small U-Net's step on one CPU thread. Per-tensor
+    (the CPU default) and ``foreach`` both run ~6 ops per parameter tensor; fused runs one pass:
+    49 -> 43 ms per step at batch 64 for the ``cpu`` preset's U-Net (``foreach`` vs fused).
+    """
+    try:
+        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True)
+    except (RuntimeError, TypeError, ValueError):
+        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, foreach=True)
 
 
 class Trainer:
@@ -331,8 +349,7 @@ class Trainer:
         params = net.memory_parameters() + net.readout_parameters() + net.encoder_parameters()
         for p in params:
             p.requires_grad_(True)
-        opt = torch.optim.AdamW(params, lr=cfg["pretrain_lr"], weight_decay=cfg["weight_decay"],
-                                foreach=True)
+        opt = _adamw(params, lr=cfg["pretrain_lr"], weight_decay=cfg["weight_decay"])
         sched = _cosine(opt, cfg["lr_warmup_steps"], steps)
         net.train()
         mean = _Mean()
@@ -381,9 +398,7 @@ class Trainer:
         for g in groups:
             for p in g["params"]:
                 p.requires_grad_(True)
-        # foreach: one fused kernel per op over all tensors; the per-tensor loop, the CPU default,
-        # took ~10 ms of a ~55 ms step at batch 64
-        opt = torch.optim.AdamW(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"], foreach=True)
+        opt = _adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
         sched = _cosine(opt, cfg["lr_warmup_steps"], steps)
 
         h_cache = feat_cache = None

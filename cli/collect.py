@@ -16,9 +16,12 @@ import click
               help="Observation mode to record (state, keypoints, pixels, pixels_agent_pos; rgb for ManiSkill).")
 @click.option("--max-attempts", type=click.IntRange(min=1), default=None,
               help="Stop after this many attempts (default 2 * episodes + 20).")
+@click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="DART-style noise on the executed actions, as a fraction of the action range "
+                   "(0.02 is ~10 px on Push-T); the expert's own actions are kept as labels.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
-            max_attempts: int | None, quiet: bool) -> None:
+            max_attempts: int | None, action_noise: float, quiet: bool) -> None:
     """Collect expert demonstrations; only successful episodes are kept."""
     from camp.demos import collect_demonstrations
 
@@ -26,7 +29,8 @@ def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
         raise click.BadParameter("must end in .h5 (a .json is written beside it)", param_hint="--out")
     try:
         summary = collect_demonstrations(task_id, episodes, seed, out, obs_mode=obs_mode,
-                                         max_attempts=max_attempts, progress=not quiet)
+                                         max_attempts=max_attempts, progress=not quiet,
+                                         action_noise=action_noise)
     except (ValueError, RuntimeError) as e:
         raise click.ClickException(str(e)) from e
     click.echo(f"wrote {summary.successes} episodes to {summary.path} "

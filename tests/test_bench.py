@@ -40,3 +40,17 @@ def test_markdown_table_puts_paper_numbers_beside_ours():
         "dp": {"success_rate": 0.5, "ci95": [0.36, 0.64], "paper": 94.0}}}}
     table = markdown_table(summary, ["camp", "dp"])
     assert "| MemoryT/PushT-v0 | 90 [79, 96] | 98 | 50 [36, 64] | 94 |" in table
+
+
+def test_noise_injected_setting_gets_its_own_files(tmp_path):
+    cfg = BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
+                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0],
+                      obs_mode="keypoints", action_noise=0.02)
+    summary = run_bench(cfg, progress=False)
+    name = "MemoryT_MultiGoals-v0__dp__2__noise0.02__s0"
+    assert (tmp_path / "demos" / "MemoryT_MultiGoals-v0__keypoints__2__noise0.02.h5").exists()
+    assert (tmp_path / "models" / name / "config.json").exists()
+    evaluation = json.loads((tmp_path / "evals" / f"{name}.json").read_text())
+    assert evaluation["config"]["action_noise"] == 0.02
+    assert summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]["train_seeds"] == [0]
+    assert "--action-noise 0.02" in summary["command"] and summary["action_noise"] == 0.02

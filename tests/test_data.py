@@ -157,3 +157,26 @@ def test_zarr_import_rejects_bad_buffers(tmp_path):
     (tmp_path / "d.zarr").mkdir()
     with pytest.raises(DatasetError, match="replay buffer"):
         import_diffusion_policy_zarr(tmp_path / "d.zarr")
+
+
+def test_expert_actions_round_trip_and_v1_files_still_load(tmp_path):
+    path = tmp_path / "demos.h5"
+    rng = np.random.default_rng(1)
+    executed = rng.uniform(0, 512, (6, 2)).astype(np.float32)
+    labels = executed + 3.0
+    with DatasetWriter(path, "MemoryT/PushT-v0", {"obs_mode": "state"}, 300, None) as w:
+        w.add_episode(rng.normal(size=(7, 5)), executed, expert_actions=labels, seed=0)
+        w.add_episode(rng.normal(size=(5, 5)), executed[:4], seed=1)
+    ds = load_dataset(path)
+    np.testing.assert_array_equal(ds[0].expert_actions, labels)
+    np.testing.assert_array_equal(ds[0].label_actions, labels)
+    np.testing.assert_array_equal(ds[0].actions, executed)
+    assert ds[1].expert_actions is None and ds[1].label_actions is ds[1].actions
+    # a v1 file (written before expert_actions existed) reads as before
+    meta = json.loads(json_path_for(path).read_text())
+    meta["format"]["version"] = 1
+    json_path_for(path).write_text(json.dumps(meta))
+    assert len(load_dataset(path)) == 2
+    with pytest.raises(DatasetError, match="must match"):
+        Episode(obs={"state": np.zeros((3, 5))}, actions=np.zeros((3, 2)),
+                expert_actions=np.zeros((2, 2)))
