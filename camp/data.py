@@ -309,8 +309,8 @@ def read_meta(path: str | Path) -> dict:
     elif fmt.get("name") != FORMAT_NAME or fmt.get("version") not in READABLE_VERSIONS:
         raise DatasetError(
             f"{path} is format {fmt.get('name')} v{fmt.get('version')}, this camp reads "
-            f"{FORMAT_NAME} v{'/v'.join(map(str, READABLE_VERSIONS))}: re-collect it, or use the camp version that wrote it "
-            f"({meta.get('versions', {}).get('camp', 'unknown')})")
+            f"{FORMAT_NAME} v{'/v'.join(map(str, READABLE_VERSIONS))}: re-collect it, or use "
+            f"the camp version that wrote it ({meta.get('versions', {}).get('camp', 'unknown')})")
     if "episodes" not in meta or "env_info" not in meta:
         raise DatasetError(f"{jpath} lacks 'episodes' or 'env_info'; not a trajectory index")
     return meta
