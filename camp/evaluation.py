@@ -157,7 +157,8 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
                     obs_mode: str = "state", env_kwargs: dict | None = None,
                     video_dir: str | Path | None = None, n_videos: int = 3, workers: int = 1,
                     exclude_seeds: Iterable[int] | None = None, progress: bool = True,
-                    out: str | Path | None = None) -> EvalResult:
+                    out: str | Path | None = None,
+                    max_episode_steps: int | None = None) -> EvalResult:
     """Roll ``policy`` out on ``episodes`` evaluation seeds of ``env_id`` and score it.
 
     Parameters
@@ -174,8 +175,15 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
         failed end).
     workers
         Processes for rollouts; each gets ``cpu_count // workers`` torch threads.
+    max_episode_steps
+        Another episode limit than the task's registered one (an analysis: how many time-outs
+        were slow successes, and how many turn into memory failures given more time).
     """
     env_kwargs = dict(env_kwargs or {})
+    if max_episode_steps is not None:
+        if max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+        env_kwargs["max_episode_steps"] = int(max_episode_steps)
     seeds = [EVAL_SEED_OFFSET + seed + i for i in range(episodes)]
     if exclude_seeds is not None:
         overlap = sorted(set(seeds) & set(int(s) for s in exclude_seeds))

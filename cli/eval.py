@@ -21,10 +21,13 @@ import click
               help="Rollout processes.")
 @click.option("--demos", type=click.Path(exists=True, dir_okay=False), default=None,
               help="The training demos: their seeds are checked to be disjoint.")
+@click.option("--max-steps", type=click.IntRange(min=1), default=None,
+              help="Episode limit instead of the task's registered one (for analysis; the "
+                   "benchmark's numbers use the registered limit).")
 @click.option("--quiet", is_flag=True)
 def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: str,
              out: str | None, video_dir: str | None, n_videos: int, workers: int,
-             demos: str | None, quiet: bool) -> None:
+             demos: str | None, max_steps: int | None, quiet: bool) -> None:
     """Evaluate a policy: success rate with a 95% interval, per-episode results."""
     from camp.data import load_dataset
     from camp.evaluation import evaluate_policy
@@ -33,7 +36,8 @@ def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: 
     try:
         res = evaluate_policy(policy_dir, task_id, episodes=episodes, seed=seed, obs_mode=obs_mode,
                               video_dir=video_dir, n_videos=n_videos, workers=workers,
-                              exclude_seeds=exclude, progress=not quiet, out=out)
+                              exclude_seeds=exclude, progress=not quiet, out=out,
+                              max_episode_steps=max_steps)
     except (ValueError, TypeError) as e:
         raise click.ClickException(str(e)) from e
     lo, hi = res.ci95

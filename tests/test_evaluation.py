@@ -25,3 +25,24 @@ def test_evaluation_refuses_demonstration_seeds():
 def test_evaluation_refuses_non_policies():
     with pytest.raises(TypeError, match="reset"):
         evaluate_policy(object(), "MemoryT/PushT-v0", episodes=1, seed=0)
+
+
+class _HoldStill:
+    """A real (if useless) rollout policy: the pusher keeps aiming at the workspace centre."""
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        import numpy as np
+
+        return np.array([256.0, 256.0], np.float32)
+
+
+def test_another_episode_limit_is_applied_and_recorded():
+    res = evaluate_policy(_HoldStill(), "MemoryT/MultiGoals-v0", episodes=2, seed=0,
+                          progress=False, max_episode_steps=7)
+    assert [ep.steps for ep in res.episodes] == [7, 7] and res.success_rate == 0.0
+    assert res.config["env_kwargs"]["max_episode_steps"] == 7
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        evaluate_policy(_HoldStill(), "MemoryT/MultiGoals-v0", episodes=1, max_episode_steps=0)
