@@ -24,7 +24,7 @@ __version__ = "0.1.0"
 #: Registered ids with their entry points and episode limits (steps of 0.1 s). The memory tasks'
 #: limits were set at about 1.3x the longest successful episode of the first experts on seeds
 #: 0..99, to keep episodes (and CPU training cost) short; the current experts' longest are
-#: 176 (Multi-Goals), 177 and 197 (Swap) and 341 (Find-Track) on those seeds (README).
+#: 189 (Multi-Goals), 177 and 197 (Swap) and 341 (Find-Track) on those seeds (README).
 _SPECS = {
     "MemoryT/PushT-v0": ("pusht_tasks.push_t:PushTEnv", 300),
     "MemoryT/MultiGoals-v0": ("pusht_tasks.multi_goals:MultiGoalsEnv", 250),

@@ -48,6 +48,26 @@ def test_multi_goals_visits_in_random_order():
     assert len(orders) >= 2
 
 
+def test_multi_goals_puts_the_t_in_the_middle_of_each_region():
+    """Each region but the last (the episode ends there) is left only once the T is well inside,
+    not on the 30 px line: policies imitating line-stoppers stop short half of the time."""
+    from pusht_tasks.experts.tasks import SETTLE_RADIUS
+    from pusht_tasks.multi_goals import REGION_CENTERS
+
+    for s in range(3):
+        depth = {}
+
+        def record(u, expert):
+            cx, cy = u.sim.block_cog(0)
+            for i, (x, y) in enumerate(REGION_CENTERS):
+                depth[i] = min(depth.get(i, math.inf), math.hypot(cx - x, cy - y))
+
+        env, expert, info = _episode("MemoryT/MultiGoals-v0", s, record)
+        assert info["is_success"]
+        last = int(np.argmax(env.unwrapped.privileged_info()["order"]))
+        assert all(depth[i] <= SETTLE_RADIUS for i in range(3) if i != last), depth
+
+
 def test_swap_uses_the_buffer():
     seen = []
     env, expert, info = _episode(
@@ -146,7 +166,7 @@ def test_pushes_are_planned_then_continued_closed_loop():
     obs, info = env.reset(seed=0)
     expert.reset()
     extended = 0
-    for _ in range(150):
+    for _ in range(250):  # the episode limit
         before = expert._push
         obs, _, term, trunc, info = env.step(expert.act(obs, info))
         if before is not None and expert._push is before and not expert._queue \

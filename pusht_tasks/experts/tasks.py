@@ -138,23 +138,51 @@ class _Expert:
         return np.array(self._queue.pop(0), dtype=np.float32)
 
 
+#: Multi-Goals: once a region counts as done (the T's centre of gravity within 30 px of its
+#: centre), the expert goes on pushing towards the centre until the T is this close, as a person
+#: would put it in the middle rather than on the line. Stopping on the line (the earlier expert:
+#: median depth 24.5 px, 90th percentile 28.9 px) taught policies to stop a few px short as often
+#: as not, and a region left short is a region that must be visited again.
+SETTLE_RADIUS = 12.0
+SETTLE_STEPS = 30  # ... or for at most this many steps after the region became done
+
+
 class MultiGoalsExpert(_Expert):
-    """Visits the three regions in a random order, each once."""
+    """Visits the three regions in a random order, each once, pushing the T well inside."""
+
+    settle_radius = SETTLE_RADIUS
 
     def _init_task(self) -> None:
         self.order = [int(i) for i in self.rng.permutation(3)]
+        self._done_at: dict[int, int] = {}  # region -> step it became done
+        self._settled: set[int] = set()
+
+    def _settling(self, i: int, center) -> bool:
+        """Whether region ``i`` (done, not yet settled) still wants pushing towards its centre."""
+        u = self.env
+        t0 = self._done_at.setdefault(i, u._elapsed)
+        cx, cy = u.sim.block_cog(0)
+        return (math.hypot(cx - center[0], cy - center[1]) > self.settle_radius
+                and u._elapsed - t0 < SETTLE_STEPS)
 
     def _subgoal(self):
         p = self.env.privileged_info()
         for i in self.order:
+            center = p["region_centers"][i]
             if not p["done"][i]:
-                return 0, p["region_centers"][i], i
+                return 0, center, i
+            if i not in self._settled:
+                if self._settling(i, center):
+                    return 0, center, i  # same key: the push under way goes on
+                self._settled.add(i)
         return 0, p["region_centers"][self.order[-1]], -1
 
     def _cost(self, block, target):
         base = cog_distance_cost(block, target)
         p = self.env.privileged_info()
-        done = [c for c, dn in zip(p["region_centers"], p["done"]) if dn]
+        # the region being settled is the target, not an obstacle
+        done = [c for c, dn in zip(p["region_centers"], p["done"])
+                if dn and math.hypot(c[0] - target[0], c[1] - target[1]) > 1e-6]
 
         def cost(sim, start):
             c = base(sim, start)
