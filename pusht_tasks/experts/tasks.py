@@ -1,7 +1,8 @@
 """The per-task scripted experts, built on :class:`~pusht_tasks.experts.planner.PushPlanner`.
 
 They behave like a careful human demonstrator who cannot see the hidden variable but remembers
-what they did: Multi-Goals visits the regions in a random order; Swap parks the red block in the
+what they did: Multi-Goals visits the regions in a random order and puts the T in the middle of
+each; Swap parks the red block in the
 buffer, moves the purple one, then the red one; Find-Track tries the tracks in a random order,
 pushes into a blocked one until the T visibly stalls, pushes the T back out and never tries that
 track again. The privileged state is used for what a demonstrator would know from memory or from
