@@ -75,27 +75,39 @@ def main() -> None:
         if name == "lstm h_t":
             w_h = w
     if args.rollouts:
-        Xr, yr = rollout_hidden(est, spec["env_id"], args.rollouts, lo, hi, args.obs_mode)
-        acc = ((Xr @ w_h > 0.5) == (yr > 0.5)).mean(0)
+        Xr, yr, tr = rollout_hidden(est, spec["env_id"], args.rollouts, lo, hi, args.obs_mode)
+        hit = (Xr @ w_h > 0.5) == (yr > 0.5)
+        acc = hit.mean(0)
         print(f"{'h_t, rollouts':>12}: accuracy per flag {acc.round(3)}  mean {acc.mean():.3f} "
               f"({len(yr)} steps; flags' base rate {yr.mean(0).round(2)}; always guessing the "
               f"commoner value scores {np.maximum(yr.mean(0), 1 - yr.mean(0)).round(2)})")
+        # closed-loop episodes run longer than any demonstration: is the memory lost in time?
+        longest = int(data.lengths.max())
+        for name, sel in [(f"t < {longest} (the longest demo)", tr < longest),
+                          (f"t >= {longest}", tr >= longest)]:
+            if sel.any():
+                print(f"{'':>12}  {name}: mean accuracy {hit[sel].mean():.3f} over {int(sel.sum())} "
+                      f"steps")
 
 
 def rollout_hidden(est, env_id: str, episodes: int, lo: int, hi: int, obs_mode: str
                    ) -> tuple[np.ndarray, np.ndarray]:
-    """``[h_t, 1]`` rows and the true flags at every step of closed-loop episodes."""
+    """``[h_t, 1]`` rows, the true flags and the time step, at every step of closed-loop
+    episodes."""
     from camp import envs
     from camp.evaluation import EVAL_SEED_OFFSET
 
     env = envs.make_env(env_id, obs_mode=obs_mode)
     policy = est.as_policy()
-    feats, flags = [], []
+    feats, flags, steps = [], [], []
     for k in range(episodes):
         seed = EVAL_SEED_OFFSET + k
         obs, _ = env.reset(seed=seed)
         policy.reset(seed=seed)
+        t = 0
         while True:
+            steps.append(t)
+            t += 1
             flags.append(np.asarray(env.unwrapped.get_state()).reshape(-1)[lo:hi])
             action = policy.act(obs)
             feats.append(policy.state["h"][0, -1].copy())  # top layer: what this step's code saw
@@ -103,7 +115,7 @@ def rollout_hidden(est, env_id: str, episodes: int, lo: int, hi: int, obs_mode: 
             if term or trunc:
                 break
     X = np.array(feats)
-    return np.concatenate([X, np.ones((len(X), 1))], 1), np.array(flags)
+    return np.concatenate([X, np.ones((len(X), 1))], 1), np.array(flags), np.array(steps)
 
 
 if __name__ == "__main__":
