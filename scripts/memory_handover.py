@@ -98,7 +98,14 @@ def main() -> None:
     ap.add_argument("--at", choices=("done", "left"), default="done")
     ap.add_argument("--action-noise", type=float, default=0.0,
                     help="collect the fresh demos with this noise (as the model's own demos)")
+    ap.add_argument("--settle-radius", type=float, default=None,
+                    help="the expert's settle radius for the fresh demos (30: the earlier expert, "
+                         "which left a region on the 30 px line), to match a model's demos")
     args = ap.parse_args()
+    if args.settle_radius is not None:
+        from pusht_tasks.experts.tasks import MultiGoalsExpert
+
+        MultiGoalsExpert.settle_radius = args.settle_radius
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "fresh.h5"
         collect_demonstrations(TASK, args.episodes, FRESH_SEED, path, obs_mode=args.obs_mode,

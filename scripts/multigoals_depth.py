@@ -56,24 +56,34 @@ def demo_depths(path: str, episodes: int) -> np.ndarray:
     return np.asarray(out)
 
 
-def policy_depths(model: str, episodes: int, obs_mode: str, seed: int) -> list[dict]:
+def policy_depths(model: str, episodes: int, obs_mode: str, seed: int,
+                  max_steps: int | None = None) -> list[dict]:
     from camp.estimator import load
 
     policy = load(model).as_policy()
-    env = envs.make_env(TASK, obs_mode=obs_mode)
+    env = envs.make_env(TASK, obs_mode=obs_mode,
+                        **({"max_episode_steps": max_steps} if max_steps else {}))
     rows = []
     for i in range(episodes):
         s = EVAL_SEED_OFFSET + seed + i
         policy.reset(seed=s)
         obs, info = env.reset(seed=s)
         closest = np.full(3, np.inf)
+        finished: list[int] = []  # regions in the order they were done
         while True:
             obs, _, term, trunc, info = env.step(policy.act(obs))
-            closest = np.minimum(closest, _distances(env))
+            d = _distances(env)
+            closest = np.minimum(closest, d)
+            done = env.unwrapped.privileged_info()["done"]
+            finished += [i for i in range(3) if done[i] and i not in finished]
             if term or trunc:
                 break
         outcome = "success" if info.get("is_success") else (info.get("failure") or "time-out")
-        rows.append({"seed": s, "outcome": outcome, "closest": closest})
+        back_to = None
+        if outcome == "repeated_goal":  # the finished region the T is back in
+            back_to = "the region just finished" if int(np.argmin(d)) == finished[-1] \
+                else "an earlier region"
+        rows.append({"seed": s, "outcome": outcome, "closest": closest, "back_to": back_to})
     env.close()
     return rows
 
@@ -86,6 +96,8 @@ def main() -> None:
     ap.add_argument("--demo-episodes", type=int, default=100)
     ap.add_argument("--obs-mode", default="keypoints")
     ap.add_argument("--seed", type=int, default=0, help="evaluation seed, as camp-cli eval --seed")
+    ap.add_argument("--max-steps", type=int, default=None,
+                    help="episode limit instead of the task's (as camp-cli eval --max-steps)")
     ap.add_argument("--near", type=float, default=20.0,
                     help="a miss by at most this many px beyond the 30 px line is a near miss")
     args = ap.parse_args()
@@ -96,7 +108,7 @@ def main() -> None:
           f"max {d.max():.1f}; {100 * np.mean(d > DONE_RADIUS - 10):.0f}% within 10 px of the line")
     if args.model is None:
         return
-    rows = policy_depths(args.model, args.episodes, args.obs_mode, args.seed)
+    rows = policy_depths(args.model, args.episodes, args.obs_mode, args.seed, args.max_steps)
     closest = np.stack([r["closest"] for r in rows])
     near = (closest > DONE_RADIUS) & (closest <= DONE_RADIUS + args.near)
     reached = closest <= DONE_RADIUS
@@ -108,6 +120,9 @@ def main() -> None:
     for outcome, n in sorted(by_outcome.items()):
         print(f"  {outcome:>14}: {n:2d} episodes, {after_near.get(outcome, 0):2d} of them with a "
               f"near miss")
+    back = Counter(r["back_to"] for r in rows if r["back_to"])
+    if back:
+        print("  repeated goals went back to: " + ", ".join(f"{k} {v}" for k, v in back.items()))
 
 
 if __name__ == "__main__":
