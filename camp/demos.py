@@ -169,6 +169,9 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
         Inject :class:`ActionNoise` of this size (a fraction of the action range, e.g. 0.02 is
         ~10 px on Push-T) into the executed actions and record the expert's as labels; 0: none.
     """
+    if action_noise < 0:
+        raise ValueError(f"action_noise must be >= 0 (a fraction of the action range), "
+                         f"got {action_noise}")
     env_kwargs = dict(env_kwargs or {})
     env = (make_env or envs.make_env)(task_id, obs_mode=obs_mode, **env_kwargs)
     expert = envs.make_expert(env, task_id)

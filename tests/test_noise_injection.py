@@ -54,6 +54,8 @@ def test_action_noise_is_correlated_clipped_and_checked():
     assert all(0.0 <= v <= 512.0 for _ in range(100) for v in edge(np.zeros(2, np.float32)))
     with pytest.raises(ValueError, match="bounded"):
         ActionNoise(Box(-np.inf, np.inf, (2,)), 0.02, seed=0)
+    with pytest.raises(ValueError, match="action_noise must be >= 0"):
+        collect_demonstrations("MemoryT/MultiGoals-v0", 1, 0, "unused.h5", action_noise=-0.1)
 
 
 def test_head_learns_the_expert_actions_and_memory_sees_the_executed(noisy_demos):
