@@ -544,6 +544,24 @@ class CAMP:
         action, state
             Raw action ``(A,)`` or ``(N, A)``, and the new state (a dict of numpy arrays).
         """
+        return self._advance(obs, state, episode_start, deterministic, None)
+
+    def observe(self, obs: Any, action: Any, state: dict[str, np.ndarray] | None = None,
+                episode_start: Any = None) -> dict[str, np.ndarray]:
+        """The state after ``action`` was executed at ``obs``, whoever chose it.
+
+        For steps the policy did not drive (a demonstration prefix, a human takeover, a safety
+        override): the memory and observation history advance with the executed action, as in
+        training, and no chunk is sampled; the action queue is emptied, so the next
+        :meth:`predict` plans afresh. ``action`` is raw, ``(A,)`` or ``(N, A)`` like the
+        observation.
+        """
+        return self._advance(obs, state, episode_start, True, action)[1]
+
+    def _advance(self, obs: Any, state: dict[str, np.ndarray] | None, episode_start: Any,
+                 deterministic: bool, executed: Any
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """One step of :meth:`predict` (``executed`` None) or :meth:`observe`."""
         self._check_fitted()
         net, cfg = self.model_, self.config_
         low, images, n, batched = self._obs_tensors(obs)
@@ -584,7 +602,15 @@ class CAMP:
                 state["h"] = hh.transpose(0, 1).cpu().numpy()
                 state["c"] = cc.transpose(0, 1).cpu().numpy()
                 code, _, _ = net.memory_code(h)
-            need = np.nonzero(state["queue_len"] == 0)[0]
+            if executed is not None:
+                action = np.asarray(executed, np.float32).reshape(n, -1)
+                if action.shape[1] != self.spec_["action_dim"]:
+                    raise ValueError(f"action has {action.shape[1]} values per row; this policy "
+                                     f"acts with {self.spec_['action_dim']}")
+                state["queue_len"][:] = 0  # the plan is stale once someone else acted
+                need = np.zeros(0, np.int64)
+            else:
+                need = np.nonzero(state["queue_len"] == 0)[0]
             if len(need):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if code is None else code[rows])
@@ -593,9 +619,10 @@ class CAMP:
                 raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
                 state["queue_len"][need] = cfg["n_action_steps"]
-            action = state["queue"][:, 0].copy()
-            state["queue"] = np.roll(state["queue"], -1, axis=1)
-            state["queue_len"] = state["queue_len"] - 1
+            if executed is None:
+                action = state["queue"][:, 0].copy()
+                state["queue"] = np.roll(state["queue"], -1, axis=1)
+                state["queue_len"] = state["queue_len"] - 1
             if net.use_memory:
                 a_norm = self.normalizer_.normalize("action", torch.as_tensor(action, device=dev))
                 state["pending"] = net.memory_input(enc, a_norm).cpu().numpy()
@@ -756,3 +783,11 @@ class RolloutPolicy:
             self.state["noise_key"][:] = self._key
         action, self.state = self.estimator.predict(obs, self.state, None, self.deterministic)
         return action
+
+    def observe(self, obs: Any, action: Any) -> None:
+        """Record a step someone else drove (see :meth:`CAMP.observe`); the next ``act``
+        replans from there."""
+        if self.state is None and self._key:
+            self.state = self.estimator.initial_state(1)
+            self.state["noise_key"][:] = self._key
+        self.state = self.estimator.observe(obs, action, self.state)

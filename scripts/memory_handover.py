@@ -24,9 +24,6 @@ import tempfile
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from camp import envs
 from camp.data import load_dataset
 from camp.demos import collect_demonstrations
@@ -48,20 +45,13 @@ def handover_step(env, ep, at: str) -> int | None:
 
 
 def teacher_forced_state(est, ep, upto: int, seed: int) -> dict:
-    """The policy's state after seeing the demonstration's first ``upto`` steps."""
-    net = est.model_
+    """The policy's state after the demonstration's first ``upto`` steps: its memory remembers
+    what the expert did, not what the policy would have done."""
     state = est.initial_state(1)
     state["noise_key"][:] = seed  # as RolloutPolicy.reset(seed) keys it
     for t in range(upto):
         obs = {k: v[t] for k, v in ep.obs.items()}
-        obs = obs["state"] if list(obs) == ["state"] else obs
-        _, state = est.predict(obs, state)
-        if net.use_memory:  # remember what the expert did, not what the policy would have
-            low, images, _, _ = est._obs_tensors(obs)
-            a = torch.as_tensor(est.normalizer_.normalize("action", ep.actions[t][None]))
-            with torch.inference_mode():
-                state["pending"] = net.memory_input(net.encode(low, images), a).numpy()
-        state["queue_len"][:] = 0  # plan afresh at the handover
+        state = est.observe(obs["state"] if list(obs) == ["state"] else obs, ep.actions[t], state)
     return state
 
 

@@ -163,6 +163,38 @@ def test_noise_key_tells_episodes_apart(fitted):
     np.testing.assert_allclose(a[0], runs[12][0][0], atol=1e-6)
 
 
+def test_observe_teacher_forces_the_memory(fitted, data):
+    """``observe`` advances the memory with the executed action (not the policy's own), exactly
+    as the training forward sees a demonstration, and the next ``predict`` plans afresh."""
+    ep = data[0]
+    obs, acts = ep.obs["state"][:10], ep.actions[:10]
+    state, hs = None, []
+    for t in range(len(obs)):
+        state = fitted.observe({"state": obs[t]}, acts[t], state)
+        hs.append(state["h"][0, -1].copy())
+        assert state["queue_len"][0] == 0
+    net, norm = fitted.model_, fitted.normalizer_
+    with torch.no_grad():
+        enc = net.encode(torch.as_tensor(norm.normalize("state", obs)), {})
+        x = net.memory_input(enc, torch.as_tensor(norm.normalize("action", acts)))
+        full = net.memory(x[None])[0]
+    torch.testing.assert_close(torch.as_tensor(np.stack(hs)), full, atol=1e-5, rtol=1e-4)
+    # the policy drives on from the observed prefix; the wrapper does the same
+    a, after = fitted.predict({"state": ep.obs["state"][10]}, state)
+    assert after["queue_len"][0] == fitted.config_["n_action_steps"] - 1
+    pol = fitted.as_policy()
+    for t in range(len(obs)):
+        pol.observe({"state": obs[t]}, acts[t])
+    np.testing.assert_allclose(pol.act({"state": ep.obs["state"][10]}), a, atol=1e-6)
+    # a memory fed other actions holds something else
+    other = None
+    for t in range(len(obs)):
+        other = fitted.observe({"state": obs[t]}, -acts[t], other)
+    assert not np.allclose(other["h"], state["h"])
+    with pytest.raises(ValueError, match="acts with 2"):
+        fitted.observe({"state": obs[0]}, np.zeros(3))
+
+
 def test_stochastic_predict_differs(fitted):
     obs = cue_observations(1)[0]
     a1, _ = fitted.predict({"state": obs}, deterministic=False)
