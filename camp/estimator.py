@@ -118,6 +118,9 @@ class CAMP:
         Frequency-weight decay, consistency weight and its offsets ``N``.
     vq, codebook_size, commitment, code_dim
         Vector quantizer switch, ``K_q``, ``beta``, memory-code size ``d_m``.
+    code_norm
+        LayerNorm at the end of ``g_xi``, so that the memory code reaches the head at the scale
+        of the observation features (beyond the paper).
     lowdim_encoder, lowdim_feature_dim
         ``"identity"`` or ``"mlp"`` for the state/proprioception path, and the MLP's width.
     image_feature_dim, encoder_width, num_keypoints, image_crop
@@ -157,7 +160,8 @@ class CAMP:
                  gamma: float | None = None, lambda_cons: float | None = None,
                  cons_offsets: tuple | None = None, vq: bool | None = None,
                  codebook_size: int | None = None, commitment: float | None = None,
-                 code_dim: int | None = None, lowdim_encoder: str | None = None,
+                 code_dim: int | None = None, code_norm: bool | None = None,
+                 lowdim_encoder: str | None = None,
                  lowdim_feature_dim: int | None = None, image_feature_dim: int | None = None,
                  encoder_width: int | None = None, num_keypoints: int | None = None,
                  image_crop: float | None = None, memory_image_keys: list | None = None,
@@ -190,6 +194,7 @@ class CAMP:
         self.codebook_size = codebook_size
         self.commitment = commitment
         self.code_dim = code_dim
+        self.code_norm = code_norm
         self.lowdim_encoder = lowdim_encoder
         self.lowdim_feature_dim = lowdim_feature_dim
         self.image_feature_dim = image_feature_dim

@@ -77,6 +77,10 @@ class PolicyNetwork(nn.Module):
                                           cfg["commitment"])
             self.code = nn.Sequential(nn.Linear(cfg["hidden_dim"], cfg["hidden_dim"]), nn.Mish(),
                                       nn.Linear(cfg["hidden_dim"], cfg["code_dim"]))
+            if cfg.get("code_norm", False):  # absent in checkpoints from before the switch
+                # the code's scale is set by the LSTM's (tanh-bounded, small) states; normalised,
+                # the head's FiLM layers see it at the scale of the observation features
+                self.code.append(nn.LayerNorm(cfg["code_dim"]))
             cond_dim += cfg["code_dim"]
         self.head = DiffusionHead(act_dim, cfg["horizon"], cond_dim, cfg["down_dims"],
                                   cfg["step_embed_dim"], cfg["kernel_size"], cfg["n_groups"],

@@ -30,7 +30,7 @@ _COMMON: dict[str, Any] = {
     # memory
     "hidden_dim": 64, "num_layers": 2, "recon_target": "dct", "num_coefficients": 32,
     "memory_window": None, "gamma": 1.0, "lambda_cons": 1.0, "cons_offsets": (1, 2, 4, 8),
-    "vq": True, "codebook_size": 128, "commitment": 0.25, "code_dim": 32,
+    "vq": True, "codebook_size": 128, "commitment": 0.25, "code_dim": 32, "code_norm": False,
     # observations
     "lowdim_encoder": "identity", "lowdim_feature_dim": 64, "image_feature_dim": 64,
     "encoder_width": 64, "num_keypoints": 32, "image_crop": 1.0, "memory_image_keys": None,

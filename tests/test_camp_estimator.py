@@ -309,3 +309,22 @@ def test_variants_fit_and_predict(data, over):
     assert a.shape == (2,) and np.all(np.isfinite(a))
     if over.get("vq") is False:
         assert est.model_.vq is None
+
+
+def test_code_norm_scales_the_code_and_old_checkpoints_load(data, tmp_path):
+    """``code_norm`` puts the memory code at unit scale per row; a checkpoint saved before the
+    switch existed (no ``code_norm`` in its config) loads as the un-normalised network."""
+    est = CAMP(seed=0, code_norm=True, **FAST).fit(data)
+    with torch.no_grad():
+        code, _, _ = est.model_.memory_code(torch.randn(5, est.config_["hidden_dim"]) * 0.05)
+    assert isinstance(est.model_.code[-1], torch.nn.LayerNorm)
+    torch.testing.assert_close(code.std(dim=1, unbiased=False), torch.ones(5), atol=0.1, rtol=0)
+    plain = CAMP(seed=0, **FAST).fit(data)
+    path = plain.save(tmp_path / "old")
+    cfg = json.loads((path / "config.json").read_text())
+    del cfg["config"]["code_norm"], cfg["params"]["code_norm"]
+    (path / "config.json").write_text(json.dumps(cfg))
+    old = CAMP.load(path)
+    assert not isinstance(old.model_.code[-1], torch.nn.LayerNorm)
+    obs = cue_observations(1)[:8]
+    np.testing.assert_array_equal(_rollout(old, obs)[0], _rollout(plain, obs)[0])
