@@ -11,11 +11,26 @@ from pathlib import Path
 from typing import Any
 
 
-def load_estimator(path: str | Path, device: str | None = None) -> Any:
-    """The fitted estimator saved in ``path`` (a saved folder, or a run folder holding ``checkpoint/``)."""
+def _saved_folder(path: str | Path) -> Path:
     path = Path(path)
     if not (path / "meta.json").exists() and (path / "checkpoint" / "meta.json").exists():
         path = path / "checkpoint"  # a run folder of `camp-cli train`
+    return path
+
+
+def trained_obs_mode(path: str | Path) -> str | None:
+    """The observation mode of the demonstrations a saved policy was trained on (None when the
+    folder does not record one), so that an evaluation can default to it."""
+    try:
+        cfg = json.loads((_saved_folder(path) / "config.json").read_text())
+        return cfg["spec"]["env_kwargs"].get("obs_mode")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return None
+
+
+def load_estimator(path: str | Path, device: str | None = None) -> Any:
+    """The fitted estimator saved in ``path`` (a saved folder, or a run folder holding ``checkpoint/``)."""
+    path = _saved_folder(path)
     cfg_path = path / "config.json"
     if not cfg_path.exists():
         raise FileNotFoundError(f"{path} is not a saved policy (no config.json); train one with "

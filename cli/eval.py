@@ -12,7 +12,9 @@ import click
 @click.option("--episodes", type=click.IntRange(min=1), default=50, show_default=True)
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Evaluation seeds are 1,000,000 + seed + i (disjoint from demo seeds).")
-@click.option("--obs-mode", default="state", show_default=True)
+@click.option("--obs-mode", default=None,
+              help="Observation mode (default: the one the policy was trained on, else "
+                   "state).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="results.json")
 @click.option("--video", "video_dir", type=click.Path(file_okay=False), default=None,
               help="Write mp4s of the first episodes here.")
@@ -25,14 +27,17 @@ import click
               help="Episode limit instead of the task's registered one (for analysis; the "
                    "benchmark's numbers use the registered limit).")
 @click.option("--quiet", is_flag=True)
-def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: str,
+def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: str | None,
              out: str | None, video_dir: str | None, n_videos: int, workers: int,
              demos: str | None, max_steps: int | None, quiet: bool) -> None:
     """Evaluate a policy: success rate with a 95% interval, per-episode results."""
     from camp.data import load_dataset
     from camp.evaluation import evaluate_policy
 
+    from camp.policy_io import trained_obs_mode
+
     exclude = [ep.seed for ep in load_dataset(demos)] if demos else None
+    obs_mode = obs_mode or trained_obs_mode(policy_dir) or "state"
     try:
         res = evaluate_policy(policy_dir, task_id, episodes=episodes, seed=seed, obs_mode=obs_mode,
                               video_dir=video_dir, n_videos=n_videos, workers=workers,

@@ -82,3 +82,22 @@ def test_train_and_eval_a_smoke_policy(demos, tmp_path):
     assert 0.0 <= r["success_rate"] <= 1.0 and len(r["ci95"]) == 2
     assert [e["seed"] for e in r["episodes"]] == [1_000_000, 1_000_001]
     assert all(e["steps"] > 0 for e in r["episodes"])
+
+
+def test_eval_defaults_to_the_policys_observation_mode(tmp_path):
+    """A policy trained on keypoints is evaluated on keypoints without being told."""
+    runner = CliRunner()
+    demos = tmp_path / "kp.h5"
+    res = runner.invoke(cli, ["collect", "--task", TASK, "--episodes", "1", "--obs-mode",
+                              "keypoints", "--out", str(demos), "--quiet"])
+    assert res.exit_code == 0, res.output
+    model = tmp_path / "model"
+    res = runner.invoke(cli, ["train", "--task", TASK, "--demos", str(demos), "--method", "dp",
+                              "--preset", "smoke", "--out", str(model)])
+    assert res.exit_code == 0, res.output
+    (run,) = model.iterdir()
+    out = tmp_path / "results.json"
+    res = runner.invoke(cli, ["eval", "--task", TASK, "--policy", str(run), "--episodes", "1",
+                              "--max-steps", "20", "--out", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(out.read_text())["config"]["obs_mode"] == "keypoints"
