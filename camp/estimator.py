@@ -781,18 +781,21 @@ class RolloutPolicy:
         self.state = None
         self._key = 0 if seed is None else int(seed)
 
-    def act(self, obs: Any) -> np.ndarray:
-        """The action for this observation."""
+    def _episode_state(self) -> dict[str, np.ndarray] | None:
+        """The state to step from: at an episode's first step, a fresh one keyed by the seed
+        (None, a fresh unkeyed state, when reset had no seed)."""
         if self.state is None and self._key:
             self.state = self.estimator.initial_state(1)
             self.state["noise_key"][:] = self._key
-        action, self.state = self.estimator.predict(obs, self.state, None, self.deterministic)
+        return self.state
+
+    def act(self, obs: Any) -> np.ndarray:
+        """The action for this observation."""
+        action, self.state = self.estimator.predict(obs, self._episode_state(), None,
+                                                    self.deterministic)
         return action
 
     def observe(self, obs: Any, action: Any) -> None:
         """Record a step someone else drove (see :meth:`CAMP.observe`); the next ``act``
         replans from there."""
-        if self.state is None and self._key:
-            self.state = self.estimator.initial_state(1)
-            self.state["noise_key"][:] = self._key
-        self.state = self.estimator.observe(obs, action, self.state)
+        self.state = self.estimator.observe(obs, action, self._episode_state())
