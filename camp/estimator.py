@@ -30,6 +30,7 @@ fit/load), so rollouts differ.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import datetime as _dt
 import inspect
@@ -46,6 +47,7 @@ from camp.memory import TARGETS
 from camp.network import PolicyNetwork
 from camp.normalize import Normalizer
 from camp.presets import PRESETS, resolve
+from camp.train_state import TrainState, fingerprint
 from camp.training import (SCHEDULES, MetricLogger, Trainer, build_flat_data,
                            default_memory_image_keys, episode_obs, infer_obs_spec)
 
@@ -349,7 +351,8 @@ class CAMP:
         return net.to(device)
 
     # --- fit -----------------------------------------------------------------------------------
-    def fit(self, dataset: Any, run_dir: str | Path | None = None) -> "CAMP":
+    def fit(self, dataset: Any, run_dir: str | Path | None = None,
+            save_every_minutes: float = 5.0) -> "CAMP":
         """Train on demonstrations.
 
         Parameters
@@ -359,7 +362,12 @@ class CAMP:
             :class:`camp.data.Episode`.
         run_dir
             Run folder for ``config.json``, ``metrics.jsonl`` and the final ``checkpoint/``;
-            nothing is written when None.
+            nothing is written when None. While training it holds ``train_state.pt``, saved
+            every ``save_every_minutes`` and on Ctrl-C / SIGTERM: a fit into a run folder that
+            holds one, with the same setting and data, resumes from it
+            (:mod:`camp.train_state`).
+        save_every_minutes
+            Minutes between saves of the training state (with a ``run_dir``).
 
         Returns
         -------
@@ -387,15 +395,22 @@ class CAMP:
         data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
                                normalizer, cfg["horizon"], cfg["n_obs_steps"], net, device)
         rdir = Path(run_dir) if run_dir is not None else None
+        state = None
+        if rdir is not None:  # before anything is written there: a refused state loses nothing
+            state = TrainState(rdir, fingerprint(self._method, int(self.seed), _jsonable(cfg),
+                                                 _jsonable(spec), data.actions),
+                               every_s=60.0 * float(save_every_minutes))
+            state.load()
         history: list[dict] = []
         logger = MetricLogger(rdir, history)
         if rdir is not None:
             (rdir / "config.json").write_text(json.dumps(_jsonable(
                 {"class": type(self).__name__, "method": self._method,
                  "params": self.get_params(), "config": cfg, "spec": spec}), indent=2))
-        trainer = Trainer(net, data, cfg, int(self.seed), logger, bool(self.verbose))
+        trainer = Trainer(net, data, cfg, int(self.seed), logger, bool(self.verbose), state)
         head_steps = int(cfg["warmup_steps"]) + int(cfg["finetune_steps"])
-        try:
+        with state if state is not None else contextlib.nullcontext(), \
+                contextlib.closing(logger):
             if cfg["use_memory"]:
                 sched = cfg["schedule"]
                 if sched != "joint" and cfg["pretrain_steps"] > 0:
@@ -412,8 +427,6 @@ class CAMP:
             if cfg["use_memory"]:
                 summary["rec_loss_after_training"] = trainer.dataset_rec_loss()
             logger.log("summary", head_steps, {f"summary/{k}": v for k, v in summary.items()})
-        finally:
-            logger.close()
         net.eval()
         self.model_ = net
         self.raw_state_ = raw_state
@@ -431,6 +444,10 @@ class CAMP:
         if rdir is not None:
             self.save(rdir / "checkpoint")
             self.run_dir_ = rdir
+            state.remove()
+            if state.stop_requested:  # asked to stop after the last step: the fit is saved
+                raise KeyboardInterrupt(f"stopped as asked; the finished fit is in "
+                                        f"{rdir / 'checkpoint'}")
         return self
 
     # --- inference -------------------------------------------------------------------------------

@@ -51,6 +51,7 @@ from tqdm.auto import tqdm
 from camp.memory import consistency_loss, past_windows, reconstruction_loss
 from camp.network import PolicyNetwork
 from camp.normalize import Normalizer
+from camp.train_state import TrainState
 from camp.vq import perplexity, usage
 
 SCHEDULES = ("staged", "joint", "freeze", "finetune")
@@ -204,6 +205,16 @@ class MetricLogger:
             self._file.write(json.dumps(rec) + "\n")
             self._file.flush()
 
+    def reset(self, records: list[dict]) -> None:
+        """Replace the metrics so far with ``records`` (a resumed fit drops the lines logged after
+        its saved state)."""
+        self.history[:] = list(records)
+        if self._file is not None:
+            self._file.close()
+            path = self.run_dir / "metrics.jsonl"
+            path.write_text("".join(json.dumps(r) + "\n" for r in self.history))
+            self._file = open(path, "a")
+
     def close(self) -> None:
         if self._file is not None:
             self._file.close()
@@ -226,6 +237,12 @@ class _Mean:
         out = {k: self.sums[k] / self.n[k] for k in self.sums}
         self.sums, self.n = {}, {}
         return out
+
+    def state(self) -> dict[str, dict]:
+        return {"sums": dict(self.sums), "n": dict(self.n)}
+
+    def load(self, state: dict[str, dict]) -> None:
+        self.sums, self.n = dict(state["sums"]), dict(state["n"])
 
 
 # ------------------------------------------------------------------------------------------------
@@ -264,15 +281,46 @@ class Trainer:
         Where metrics go.
     verbose
         Progress bars when true.
+    state
+        Saves the trainer's state now and then, and holds a loaded one to resume from
+        (:mod:`camp.train_state`); None trains without saving.
     """
 
     def __init__(self, net: PolicyNetwork, data: FlatData, cfg: dict[str, Any], seed: int,
-                 logger: MetricLogger, verbose: bool) -> None:
+                 logger: MetricLogger, verbose: bool, state: TrainState | None = None) -> None:
         self.net, self.data, self.cfg = net, data, cfg
         self.rng = np.random.default_rng(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.logger, self.verbose = logger, verbose
         self.summary: dict[str, Any] = {}
+        self.state = state
+
+    # --- saved state ---------------------------------------------------------------------------
+    def _save_if_due(self, stage: str, step: int, opt: torch.optim.Optimizer, sched: Any,
+                     mean: _Mean, force: bool = False, **extra: Any) -> None:
+        if self.state is None or not (force or self.state.due()):
+            return
+        self.state.save(stage, step, {
+            "net": self.net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+            "mean": mean.state(), "rng": self.rng.bit_generator.state,
+            "gen": self.gen.get_state(), "summary": dict(self.summary),
+            "history": list(self.logger.history), **extra})
+
+    def _restore(self, saved: dict[str, Any], opt: torch.optim.Optimizer, sched: Any,
+                 mean: _Mean) -> int:
+        """Load a saved state into the trainer; returns the step to go on from."""
+        self.net.load_state_dict(saved["net"])
+        opt.load_state_dict(saved["opt"])
+        sched.load_state_dict(saved["sched"])
+        mean.load(saved["mean"])
+        self.rng.bit_generator.state = saved["rng"]
+        self.gen.set_state(saved["gen"])
+        self.summary = dict(saved["summary"])
+        self.logger.reset(saved["history"])
+        if self.verbose:
+            print(f"[camp] resuming {saved['stage']} at step {saved['step']} from "
+                  f"{self.state.path}")
+        return int(saved["step"])
 
     # --- pieces -------------------------------------------------------------------------------
     def _encode(self, pos: torch.Tensor, keys: Sequence[str]) -> dict[str, torch.Tensor]:
@@ -345,15 +393,22 @@ class Trainer:
     # --- stage 1 -------------------------------------------------------------------------------
     def pretrain(self, steps: int) -> None:
         """Memory pretraining on ``L_rec + lambda_cons L_cons`` (LSTM, readout, encoders)."""
+        if self.state is not None and self.state.resumes_after("pretrain"):
+            return
+        saved = self.state.take("pretrain") if self.state is not None else None
         net, cfg = self.net, self.cfg
         params = net.memory_parameters() + net.readout_parameters() + net.encoder_parameters()
         for p in params:
             p.requires_grad_(True)
         opt = _adamw(params, lr=cfg["pretrain_lr"], weight_decay=cfg["weight_decay"])
         sched = _cosine(opt, cfg["lr_warmup_steps"], steps)
-        net.train()
         mean = _Mean()
-        bar = tqdm(range(steps), desc="pretrain memory", disable=not self.verbose, leave=False)
+        start = 0 if saved is None else self._restore(saved, opt, sched, mean)
+        if saved is not None and saved.get("complete"):
+            return
+        net.train()
+        bar = tqdm(range(start, steps), desc="pretrain memory", disable=not self.verbose,
+                   leave=False, initial=start, total=steps)
         for step in bar:
             h, idx, mask = self._memory_forward(self._sample_episodes())
             rec, cons = self._memory_losses(h, idx, mask)
@@ -369,9 +424,11 @@ class Trainer:
                 m["pretrain/lr"] = sched.get_last_lr()[0]
                 self.logger.log("pretrain", step + 1, m)
                 bar.set_postfix(rec=f"{m['pretrain/loss_rec']:.4f}")
+            self._save_if_due("pretrain", step + 1, opt, sched, mean)
         self.summary["pretrain_final_loss_rec"] = self.dataset_rec_loss()
         self.logger.log("pretrain", steps, {"pretrain/dataset_loss_rec":
                                             self.summary["pretrain_final_loss_rec"]})
+        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True)
 
     # --- stage 2/3 -----------------------------------------------------------------------------
     def _set_memory_trainable(self, flag: bool) -> None:
@@ -400,27 +457,37 @@ class Trainer:
                 p.requires_grad_(True)
         opt = _adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
         sched = _cosine(opt, cfg["lr_warmup_steps"], steps)
+        saved = self.state.take("head") if self.state is not None else None
+        start = 0
+        if saved is not None:  # the weights first: the frozen-memory caches come from them
+            self.net.load_state_dict(saved["net"])
+            start = int(saved["step"])
 
         h_cache = feat_cache = None
         if use_mem:
-            if net.vq is not None or frozen_steps > 0:
+            still_frozen = frozen_steps > start
+            if (net.vq is not None and saved is None) or still_frozen:
                 h_all = self.all_hidden()
-                if net.vq is not None:
+                if net.vq is not None and saved is None:
                     net.vq.init_from(h_all, self.gen)
-                if frozen_steps > 0:
+                if still_frozen:
                     h_cache = h_all
                     if float(cfg["image_crop"]) >= 1.0 or not net.image_keys:
                         feat_cache = self._all_obs_features()
-            self._set_memory_trainable(frozen_steps == 0)
-            if stage != "joint":  # the readout of a `joint` memory was never trained
+            self._set_memory_trainable(not still_frozen)
+            if stage != "joint" and saved is None:  # a `joint` memory's readout never trained
                 self.summary["rec_loss_before_finetune"] = self.dataset_rec_loss()
         ema = EMAModel(net.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0,
                        power=cfg["ema_power"], foreach=True)
-        net.train()
         mean = _Mean()
         codes_seen: list[torch.Tensor] = []
-        bar = tqdm(range(steps), desc=f"train head ({stage})", disable=not self.verbose,
-                   leave=False)
+        if saved is not None:
+            self._restore(saved, opt, sched, mean)
+            ema.load_state_dict(saved["ema"])
+            codes_seen = list(saved["codes_seen"])
+        net.train()
+        bar = tqdm(range(start, steps), desc=f"train head ({stage})", disable=not self.verbose,
+                   leave=False, initial=start, total=steps)
         b = int(cfg["batch_size"])
         for step in bar:
             frozen = use_mem and step < frozen_steps
@@ -478,4 +545,6 @@ class Trainer:
                     codes_seen = []
                 self.logger.log("train", step + 1, {"train/frozen": float(frozen), **m})
                 bar.set_postfix(dp=f"{m['train/loss_dp']:.4f}")
+            self._save_if_due("head", step + 1, opt, sched, mean, ema=ema.state_dict(),
+                              codes_seen=list(codes_seen))
         return ema

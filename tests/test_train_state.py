@@ -1,0 +1,112 @@
+"""Resumable training: a fit stopped by a real SIGINT and run again ends as an unstopped one."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+
+import pytest
+import torch
+
+from camp import CAMP, DiffusionPolicy
+from camp.synthetic import cue_dataset
+from camp.train_state import FILE_NAME
+from camp.training import MetricLogger
+
+FAST = dict(preset="smoke", verbose=False, pretrain_steps=30, warmup_steps=20, finetune_steps=20)
+
+
+@pytest.fixture(scope="module")
+def data():
+    return cue_dataset(12, 16, seed=0)
+
+
+@pytest.fixture(scope="module")
+def reference(data, tmp_path_factory):
+    """Uninterrupted fits, one per method, with a run folder like the resumed ones."""
+    torch.set_num_threads(1)
+    out = tmp_path_factory.mktemp("reference")
+    return {"camp": CAMP(seed=0, **FAST).fit(data, run_dir=out / "camp"),
+            "dp": DiffusionPolicy(seed=0, **FAST).fit(data, run_dir=out / "dp")}
+
+
+def _sigint_after_log(monkeypatch, stage: str, step: int) -> None:
+    """Send this process a SIGINT right after the log line of (stage, step)."""
+    original = MetricLogger.log
+
+    def log(self, st, sp, metrics):
+        original(self, st, sp, metrics)
+        if (st, sp) == (stage, step):
+            os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(MetricLogger, "log", log)
+
+
+def _metrics(run_dir):
+    lines = (run_dir / "metrics.jsonl").read_text().splitlines()
+    return [{k: v for k, v in json.loads(line).items() if k != "time"} for line in lines]
+
+
+@pytest.mark.parametrize("method,stage,step", [
+    ("camp", "pretrain", 10),  # inside memory pretraining
+    ("camp", "train", 10),     # head warm-up, memory frozen (cached hidden states)
+    ("camp", "train", 30),     # finetuning, memory unfrozen
+    ("dp", "train", 20),
+])
+def test_interrupted_fit_resumes_bit_for_bit(data, reference, tmp_path, monkeypatch, method,
+                                             stage, step):
+    cls = CAMP if method == "camp" else DiffusionPolicy
+    run_dir = tmp_path / "run"
+    _sigint_after_log(monkeypatch, stage, step)
+    with pytest.raises(KeyboardInterrupt, match="same run folder"):
+        cls(seed=0, **FAST).fit(data, run_dir=run_dir)
+    assert (run_dir / FILE_NAME).exists()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler given back
+    monkeypatch.undo()
+
+    resumed = cls(seed=0, **FAST).fit(data, run_dir=run_dir)
+    ref = reference[method]
+    for name, value in ref.model_.state_dict().items():
+        assert torch.equal(value, resumed.model_.state_dict()[name]), name
+    assert _metrics(run_dir) == _metrics(ref.run_dir_)
+    assert not (run_dir / FILE_NAME).exists()  # the finished fit leaves only its checkpoint
+    assert (run_dir / "checkpoint").is_dir()
+
+
+def test_state_of_another_setting_is_refused_and_kept(data, tmp_path, monkeypatch):
+    run_dir = tmp_path / "run"
+    _sigint_after_log(monkeypatch, "train", 10)
+    with pytest.raises(KeyboardInterrupt):
+        CAMP(seed=0, **FAST).fit(data, run_dir=run_dir)
+    monkeypatch.undo()
+    config = (run_dir / "config.json").read_text()
+    with pytest.raises(ValueError, match="another setting"):
+        CAMP(seed=1, **FAST).fit(data, run_dir=run_dir)
+    assert (run_dir / FILE_NAME).exists() and (run_dir / "config.json").read_text() == config
+
+
+def test_unreadable_state_names_the_fix(data, tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / FILE_NAME).write_bytes(b"not a torch file")
+    with pytest.raises(ValueError, match="delete it"):
+        CAMP(seed=0, **FAST).fit(data, run_dir=run_dir)
+
+
+def test_image_fit_with_random_crops_resumes_bit_for_bit(tmp_path, monkeypatch):
+    """Random crops draw from the trainer's generator: the resumed fit draws the same ones."""
+    from camp.synthetic import cue_image_dataset
+
+    ds = cue_image_dataset(6, 8, 96)
+    fast = dict(preset="smoke", verbose=False, pretrain_steps=10, warmup_steps=6,
+                finetune_steps=6, memory_batch_size=4, batch_size=16, image_crop=0.75)
+    ref = CAMP(seed=0, **fast).fit(ds, run_dir=tmp_path / "ref")
+    _sigint_after_log(monkeypatch, "train", 10)
+    with pytest.raises(KeyboardInterrupt):
+        CAMP(seed=0, **fast).fit(ds, run_dir=tmp_path / "run")
+    monkeypatch.undo()
+    resumed = CAMP(seed=0, **fast).fit(ds, run_dir=tmp_path / "run")
+    for name, value in ref.model_.state_dict().items():
+        assert torch.equal(value, resumed.model_.state_dict()[name]), name
+
