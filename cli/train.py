@@ -32,16 +32,23 @@ def _parse_overrides(pairs: tuple[str, ...]) -> dict:
                    "camp-freeze, camp-finetune.")
 @click.option("--preset", default="cpu", show_default=True,
               type=click.Choice(["smoke", "cpu", "paper"]), help="Hyperparameter preset.")
-@click.option("--out", required=True, type=click.Path(file_okay=False),
+@click.option("--out", type=click.Path(file_okay=False),
               help="Folder for run folders ({task}__{method}__{seed}__{time}).")
+@click.option("--run-dir", type=click.Path(file_okay=False),
+              help="This run folder instead of a new one under --out; a fit stopped there "
+                   "(Ctrl-C, SIGTERM, a crash) goes on from its last saved state.")
 @click.option("--seed", default=0, show_default=True, type=int)
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, ...")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override a hyperparameter (JSON value), e.g. --set finetune_steps=500.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
-def train(task: str, demos: str, method: str, preset: str, out: str, seed: int, device: str,
-          overrides: tuple[str, ...], quiet: bool) -> None:
-    """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/."""
+def train(task: str, demos: str, method: str, preset: str, out: str | None, run_dir: str | None,
+          seed: int, device: str, overrides: tuple[str, ...], quiet: bool) -> None:
+    """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/.
+
+    The training state is saved in the run folder every few minutes and when stopped; the same
+    command with ``--run-dir`` set to that folder resumes it.
+    """
     import camp
     from camp.bench import METHODS
     from camp.data import load_dataset
@@ -58,7 +65,14 @@ def train(task: str, demos: str, method: str, preset: str, out: str, seed: int, 
     kwargs = {**params, **_parse_overrides(overrides)}
     est = getattr(camp, cls_name)(preset=preset, seed=seed, device=device, verbose=not quiet,
                                   **kwargs)
-    run_dir = Path(out) / run_name(task, method, seed)
-    click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {run_dir}")
-    est.fit(dataset, run_dir=run_dir)
-    click.echo(f"saved {run_dir / 'checkpoint'}")
+    if (out is None) == (run_dir is None):
+        raise click.UsageError("pass --out (a new run folder in it) or --run-dir (that folder)")
+    folder = Path(run_dir) if run_dir is not None else Path(out) / run_name(task, method, seed)
+    click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
+    try:
+        est.fit(dataset, run_dir=folder)
+    except KeyboardInterrupt as e:
+        click.echo(f"\n{e or 'interrupted'}\nresume: the same command with --run-dir {folder}",
+                   err=True)
+        raise SystemExit(130) from None
+    click.echo(f"saved {folder / 'checkpoint'}")

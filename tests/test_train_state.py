@@ -110,3 +110,28 @@ def test_image_fit_with_random_crops_resumes_bit_for_bit(tmp_path, monkeypatch):
     for name, value in ref.model_.state_dict().items():
         assert torch.equal(value, resumed.model_.state_dict()[name]), name
 
+
+def test_cli_train_stopped_then_resumed_with_run_dir(data, tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from camp.data import DatasetWriter
+    from cli.main import cli
+
+    demos = tmp_path / "cue.h5"
+    with DatasetWriter(demos, "Synthetic/Cue-v0", max_episode_steps=16) as w:
+        for i, ep in enumerate(data.episodes):
+            w.add_episode({"state": ep.obs["state"]}, ep.actions, seed=i)
+    run_dir = tmp_path / "run"
+    args = ["train", "--task", "Synthetic/Cue-v0", "--demos", str(demos), "--preset", "smoke",
+            "--quiet", "--set", "pretrain_steps=30", "--set", "warmup_steps=20",
+            "--set", "finetune_steps=20"]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2 and "--out" in res.output and "--run-dir" in res.output
+    _sigint_after_log(monkeypatch, "train", 10)
+    res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)])
+    assert res.exit_code == 130, res.output
+    assert f"--run-dir {run_dir}" in res.output and (run_dir / FILE_NAME).exists()
+    monkeypatch.undo()
+    res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)])
+    assert res.exit_code == 0, res.output
+    assert (run_dir / "checkpoint").is_dir() and not (run_dir / FILE_NAME).exists()
