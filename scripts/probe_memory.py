@@ -2,10 +2,13 @@
 
 Runs the trained memory over every demonstration (teacher-forced on the demo's own observations
 and actions, exactly as in training), then fits least-squares linear probes from (a) the memory
-code ``m_t`` (after VQ), (b) the LSTM state ``h_t`` (before VQ) and (c) the current observation
-alone to the task's hidden progress flags stored in ``env_states`` (e.g. Multi-Goals' "done"
-flags). Half of the episodes fit the probe, the other half score it (accuracy of the rounded
+code ``m_t`` (after VQ), (b) the LSTM state ``h_t`` (before VQ), (c) the current observation
+alone and (a) with (c), what the head sees, to the task's hidden progress flags stored in
+``env_states`` (e.g. Multi-Goals' "done" flags). Half of the episodes fit the probe, the other half score it (accuracy of the rounded
 prediction, per flag). If (a) is no better than (c), the head cannot use what the code lacks.
+For a VQ memory, (d) the code index alone is scored by a lookup table: each codebook entry
+predicts the majority flags of the training steps it quantized, which is the most any head can
+read from the discrete code, linear or not.
 
     python scripts/probe_memory.py --model RUN/models/TASK__camp__200__s0 \
         --demos RUN/demos/TASK__keypoints__200.h5 --hidden 10:13
@@ -46,7 +49,7 @@ def main() -> None:
                            est.normalizer_, cfg["horizon"], cfg["n_obs_steps"], net,
                            torch.device("cpu"))
     feats = {"code m_t": [], "lstm h_t": [], "observation": []}
-    labels, which = [], []
+    labels, which, codes = [], [], []
     with torch.no_grad():
         for i, ep in enumerate(episodes):
             s, n = int(data.starts[i]), int(data.lengths[i])
@@ -54,8 +57,10 @@ def main() -> None:
             enc = net.encode(data.lowdim[pos], {})
             x = net.memory_input(enc, data.actions[pos])[None]
             h = net.memory(x)[0]
-            m, _, _ = net.memory_code(h)
+            m, _, idx = net.memory_code(h)
             feats["code m_t"].append(m.numpy())
+            if idx is not None:
+                codes.append(idx.reshape(-1).numpy())
             feats["lstm h_t"].append(h.numpy())
             feats["observation"].append(data.lowdim[pos].numpy())
             env_states = ep.env_states if not isinstance(ep.env_states, dict) else \
@@ -66,14 +71,22 @@ def main() -> None:
     ep_id = np.concatenate(which)
     train = ep_id % 2 == 0
     print(f"{len(y)} steps, {len(episodes)} episodes; flags' base rate {y.mean(0).round(2)}")
+    feats["code m_t + obs."] = [np.concatenate([m, o], 1)
+                                for m, o in zip(feats["code m_t"], feats["observation"])]
+    truth = y[~train] > 0.5
+    decision = decision_windows(y, ep_id)[~train]
+    print(f"held-out: {len(truth)} steps, {int(decision.sum())} of them in decision windows (the "
+          f"{DECISION_STEPS} steps after a flag turns on, when the next goal is chosen)")
     for name, parts in feats.items():
         X = np.concatenate(parts)
         X = np.concatenate([X, np.ones((len(X), 1))], 1)
         w, *_ = np.linalg.lstsq(X[train], y[train], rcond=None)
-        acc = ((X[~train] @ w > 0.5) == (y[~train] > 0.5)).mean(0)
-        print(f"{name:>12}: held-out accuracy per flag {acc.round(3)}  mean {acc.mean():.3f}")
+        report(name, X[~train] @ w > 0.5, truth, decision)
         if name == "lstm h_t":
             w_h = w
+    if codes:  # the best any head can read from the discrete code alone, linear or not
+        report("code index", code_lookup(np.concatenate(codes), y, train), truth, decision,
+               "(majority flags of each codebook entry)")
     if args.rollouts:
         Xr, yr, tr = rollout_hidden(est, spec["env_id"], args.rollouts, lo, hi, args.obs_mode)
         hit = (Xr @ w_h > 0.5) == (yr > 0.5)
@@ -88,6 +101,35 @@ def main() -> None:
             if sel.any():
                 print(f"{'':>12}  {name}: mean accuracy {hit[sel].mean():.3f} over {int(sel.sum())} "
                       f"steps")
+
+
+DECISION_STEPS = 40
+
+
+def decision_windows(y: np.ndarray, ep_id: np.ndarray) -> np.ndarray:
+    """Steps within ``DECISION_STEPS`` after any flag of their episode turns on."""
+    out = np.zeros(len(y), bool)
+    for i in np.unique(ep_id):
+        rows = np.flatnonzero(ep_id == i)
+        for t in np.flatnonzero((np.diff(y[rows], axis=0) > 0.5).any(1)) + 1:
+            out[rows[t:t + DECISION_STEPS]] = True
+    return out
+
+
+def report(name: str, pred: np.ndarray, truth: np.ndarray, decision: np.ndarray,
+           note: str = "") -> None:
+    hit = pred == truth
+    print(f"{name:>15}: held-out accuracy per flag {hit.mean(0).round(3)}  mean "
+          f"{hit.mean():.3f}; all flags right {hit.all(1).mean():.3f}, in decision windows "
+          f"{hit[decision].all(1).mean():.3f} {note}".rstrip())
+
+
+def code_lookup(codes: np.ndarray, y: np.ndarray, train: np.ndarray) -> np.ndarray:
+    """Held-out flag predictions: each step gets the majority flags of its VQ code on the
+    training half (the base rate for a code never seen there)."""
+    base = y[train].mean(0) > 0.5
+    table = {int(c): y[train & (codes == c)].mean(0) > 0.5 for c in np.unique(codes[train])}
+    return np.array([table.get(int(c), base) for c in codes[~train]]).reshape(-1, y.shape[1])
 
 
 def rollout_hidden(est, env_id: str, episodes: int, lo: int, hi: int, obs_mode: str

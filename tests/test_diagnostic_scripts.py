@@ -72,6 +72,19 @@ def test_demo_depths_are_inside_the_regions(demos_and_model):
     assert np.all(d < depth.DONE_RADIUS) and np.median(d) < 15
 
 
+def test_probe_decision_windows_and_code_lookup():
+    probe = _script("probe_memory")
+    # one episode whose first flag turns on at t=2 and second at t=4; another with none
+    y = np.array([[0, 0]] * 2 + [[1, 0]] * 2 + [[1, 1]] * 2 + [[0, 0]] * 3, float)
+    ep_id = np.array([0] * 6 + [1] * 3)
+    assert probe.decision_windows(y, ep_id).tolist() == [False, False] + [True] * 4 + [False] * 3
+    # code 0 always means flags (1, 0); code 1 is never seen in training: base rate (0, 0)
+    codes = np.array([0, 0, 2, 2, 0, 1])
+    y = np.array([[1, 0], [1, 0], [0, 0], [0, 0], [1, 0], [1, 1]], float)
+    train = np.array([True, True, True, True, False, False])
+    assert probe.code_lookup(codes, y, train).tolist() == [[True, False], [False, False]]
+
+
 def test_scripts_run_end_to_end(demos_and_model):
     demos, model = demos_and_model
     runs = {
