@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import click
 
 from cli.bench import bench
@@ -11,7 +13,20 @@ from cli.replay import replay
 from cli.train import train
 
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"]})
+class _Group(click.Group):
+    """Bad input (a ValueError or a missing file from camp) prints its message, which names the
+    fix, instead of a traceback; ``CAMP_DEBUG=1`` keeps the traceback."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except (ValueError, FileNotFoundError) as e:
+            if os.environ.get("CAMP_DEBUG"):
+                raise
+            raise click.ClickException(f"{e}\n(CAMP_DEBUG=1 shows the traceback)") from e
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(package_name="camp-robot")
 def cli() -> None:
     """CAMP: collect demonstrations, train memory policies, evaluate and replay them."""

@@ -101,3 +101,15 @@ def test_eval_defaults_to_the_policys_observation_mode(tmp_path):
                               "--max-steps", "20", "--out", str(out), "--quiet"])
     assert res.exit_code == 0, res.output
     assert json.loads(out.read_text())["config"]["obs_mode"] == "keypoints"
+
+
+def test_bad_input_prints_the_fix_without_a_traceback(demos, tmp_path, monkeypatch):
+    args = ["train", "--task", TASK, "--demos", str(demos), "--preset", "smoke", "--quiet",
+            "--out", str(tmp_path), "--set", "warmup_steps=0", "--set", "finetune_steps=0"]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 1
+    assert "warmup_steps + finetune_steps must be >= 1" in res.output
+    assert "CAMP_DEBUG=1" in res.output and "Traceback" not in res.output
+    monkeypatch.setenv("CAMP_DEBUG", "1")
+    res = CliRunner().invoke(cli, args)
+    assert isinstance(res.exception, ValueError)  # the traceback is kept for debugging
