@@ -15,7 +15,8 @@ value, and an explicit parameter overrides it (``CAMP(preset="cpu", finetune_ste
     110 ms at 256 on one thread; Multi-Goals CAMP, 200 demos: 26% after 8k steps at 256, 36%
     after 24k at 64), and larger learning rates than the paper. At this budget the head barely
     uses the memory; 4x the head steps (``warmup_steps=48000, finetune_steps=48000``, ~100 min
-    for CAMP) gave Multi-Goals CAMP 58% against DP 40% (``docs/results/memory_t``).
+    for CAMP) gave Multi-Goals CAMP 52% against DP 41% over two seeds
+    (``docs/results/memory_t``).
 ``paper``
     The paper's hyperparameters (its appendix table): d_h 64, K 32, d_m 32, batch 16 episodes for
     memory pretraining, K_q 128, beta 0.25, H 8, DDPM 100 / DDIM 16, EMA power 0.75, batch 256,
