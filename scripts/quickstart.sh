@@ -8,7 +8,9 @@ bash scripts/setup.sh
 OUT="${CAMP_OUT:-out/quickstart}"
 TASK="${CAMP_TASK:-MemoryT/MultiGoals-v0}"
 PRESET="${CAMP_PRESET:-smoke}"
-export OMP_NUM_THREADS="${OMP_NUM_THREADS:-2}"
+# one thread: the smoke networks are too small to gain from two, and two threads per process
+# next to any other busy job made this run take 4.5 min instead of 30 s (OpenMP waiting)
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 CLI="${CAMP_VENV:-.venv}/bin/camp-cli"  # the venv setup.sh made (it honours $CAMP_VENV too)
 "$CLI" bench --suite memory-t --preset "$PRESET" --task "$TASK" --out "$OUT"
 demos="$(ls "$OUT"/demos/*.h5 | head -1)"
