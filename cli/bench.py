@@ -45,4 +45,8 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
         run_bench(cfg, progress=not quiet)
     except ValueError as e:
         raise click.ClickException(str(e)) from e
+    except KeyboardInterrupt as e:  # a training saves its state first (camp.train_state)
+        click.echo(f"\n{e or 'interrupted'}\nthe same command resumes where this stopped",
+                   err=True)
+        raise SystemExit(130) from None
     click.echo((click.open_file(f"{out}/summary.md").read()))
