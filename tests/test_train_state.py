@@ -135,3 +135,26 @@ def test_cli_train_stopped_then_resumed_with_run_dir(data, tmp_path, monkeypatch
     res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)])
     assert res.exit_code == 0, res.output
     assert (run_dir / "checkpoint").is_dir() and not (run_dir / FILE_NAME).exists()
+
+
+def test_cli_bench_stopped_in_training_resumes_by_the_same_command(tmp_path, monkeypatch):
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    args = ["bench", "--preset", "smoke", "--task", "MemoryT/MultiGoals-v0", "--method", "dp",
+            "--demos", "2", "--episodes", "1", "--train-seed", "0", "--workers", "1",
+            "--obs-mode", "keypoints", "--out", str(tmp_path), "--quiet"]
+    _sigint_after_log(monkeypatch, "train", 20)
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 130 and "the same command resumes" in res.output, res.output
+    run_dir = tmp_path / "runs" / "MemoryT_MultiGoals-v0__dp__2__s0"
+    assert (run_dir / FILE_NAME).exists() and not list((tmp_path / "evals").glob("*.json"))
+    before = (run_dir / "metrics.jsonl").read_text().splitlines()
+    monkeypatch.undo()
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 0, res.output
+    after = (run_dir / "metrics.jsonl").read_text().splitlines()
+    assert after[:len(before)] == before  # the same records, times included: resumed, not redone
+    assert len(after) > len(before) and not (run_dir / FILE_NAME).exists()
+    assert (tmp_path / "evals" / "MemoryT_MultiGoals-v0__dp__2__s0.json").exists()
