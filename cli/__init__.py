@@ -1,1 +1,4 @@
 """camp-cli: the project's command line (thin click wrappers over library functions)."""
+
+# click ctx.meta key: how a command stopped mid-training resumes (printed by cli.main on a stop)
+RESUME_HINT = "camp.resume_hint"

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from cli import RESUME_HINT
+
 
 @click.command()
 @click.option("--suite", default="memory-t", show_default=True, help="Benchmark suite.")
@@ -41,12 +43,9 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
                       overrides=_parse_overrides(overrides), action_noise=action_noise)
+    click.get_current_context().meta[RESUME_HINT] = "the same command resumes where this stopped"
     try:
         run_bench(cfg, progress=not quiet)
     except ValueError as e:
         raise click.ClickException(str(e)) from e
-    except KeyboardInterrupt as e:  # a training saves its state first (camp.train_state)
-        click.echo(f"\n{e or 'interrupted'}\nthe same command resumes where this stopped",
-                   err=True)
-        raise SystemExit(130) from None
     click.echo((click.open_file(f"{out}/summary.md").read()))

@@ -6,6 +6,7 @@ import os
 
 import click
 
+from cli import RESUME_HINT
 from cli.bench import bench
 from cli.collect import collect
 from cli.eval import eval_cmd
@@ -15,7 +16,8 @@ from cli.train import train
 
 class _Group(click.Group):
     """Bad input (a ValueError or a missing file from camp) prints its message, which names the
-    fix, instead of a traceback; ``CAMP_DEBUG=1`` keeps the traceback."""
+    fix, instead of a traceback; ``CAMP_DEBUG=1`` keeps the traceback. A stop (Ctrl-C, SIGTERM)
+    prints where a training's state was saved and the command's resume hint, and exits 130."""
 
     def invoke(self, ctx: click.Context):
         try:
@@ -24,6 +26,10 @@ class _Group(click.Group):
             if os.environ.get("CAMP_DEBUG"):
                 raise
             raise click.ClickException(f"{e}\n(CAMP_DEBUG=1 shows the traceback)") from e
+        except KeyboardInterrupt as e:  # a training saves its state first (camp.train_state)
+            hint = ctx.meta.get(RESUME_HINT)
+            click.echo(f"\n{e or 'interrupted'}" + (f"\n{hint}" if hint else ""), err=True)
+            raise SystemExit(130) from None
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from cli import RESUME_HINT
+
 
 def _parse_overrides(pairs: tuple[str, ...]) -> dict:
     out = {}
@@ -69,10 +71,7 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
         raise click.UsageError("pass --out (a new run folder in it) or --run-dir (that folder)")
     folder = Path(run_dir) if run_dir is not None else Path(out) / run_name(task, method, seed)
     click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
-    try:
-        est.fit(dataset, run_dir=folder)
-    except KeyboardInterrupt as e:
-        click.echo(f"\n{e or 'interrupted'}\nresume: the same command with --run-dir {folder}",
-                   err=True)
-        raise SystemExit(130) from None
+    click.get_current_context().meta[RESUME_HINT] = \
+        f"resume: the same command with --run-dir {folder}"
+    est.fit(dataset, run_dir=folder)
     click.echo(f"saved {folder / 'checkpoint'}")
