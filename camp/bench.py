@@ -108,6 +108,9 @@ class BenchConfig:
     overrides: dict = field(default_factory=dict)
     # DART-style noise in the demonstrations (camp.demos.ActionNoise); its demos get their own file
     action_noise: float = 0.0
+    # write the table from the evaluations already in ``out`` and run nothing (a long run's
+    # results so far, or a table over tasks that have different numbers of seeds done)
+    table_only: bool = False
 
 
 def _noise_tag(action_noise: float) -> str:
@@ -139,7 +142,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     for sub in ("demos", "models", "evals"):
         (out / sub).mkdir(parents=True, exist_ok=True)
 
-    for task in tasks:
+    for task in ([] if cfg.table_only else tasks):
         tag = task.replace("/", "_")
         noise_tag = _noise_tag(cfg.action_noise)
         demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
@@ -176,6 +179,10 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                 res.save(eval_path)
                 _log(f"{name}: success {100 * res.success_rate:.0f}%")
     summary = summarize(out, tasks, cfg.methods, seeds, n_demos, cfg)
+    if cfg.table_only and not any(summary["tasks"].values()):
+        raise ValueError(f"{out / 'evals'} holds no evaluation of this setting (methods "
+                         f"{cfg.methods}, {n_demos} demos, seeds {seeds}); run the same command "
+                         "without --table-only to produce them")
     return summary
 
 
@@ -240,11 +247,17 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
 
 
 def markdown_table(summary: dict, methods: list[str]) -> str:
-    """Success rates (ours, with the 95% interval, beside the paper's) as a markdown table."""
-    head = "| task | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods) + " |"
-    sep = "|---|" + "---|---|" * len(methods)
+    """Success rates (ours, with the 95% interval, beside the paper's) as a markdown table, with
+    the training seeds each of ours pools (a run may have more seeds done on some tasks)."""
+    head = ("| task | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods)
+            + " | training seeds |")
+    sep = "|---|" + "---|---|" * len(methods) + "---|"
     lines = [head, sep]
     for task, row in summary["tasks"].items():
+        seeds = {m: ", ".join(str(s) for s in row[m].get("train_seeds", [])) for m in methods
+                 if m in row}
+        seed_cell = (next(iter(seeds.values())) if len(set(seeds.values())) == 1
+                     else "; ".join(f"{m}: {s}" for m, s in seeds.items())) or "-"
         cells = []
         for m in methods:
             r = row.get(m)
@@ -254,7 +267,7 @@ def markdown_table(summary: dict, methods: list[str]) -> str:
             lo, hi = r["ci95"]
             cells.append(f"{100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]")
             cells.append("-" if r["paper"] is None else f"{r['paper']:.0f}")
-        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {seed_cell} |")
     return "\n".join(lines) + "\n"
 
 

@@ -30,10 +30,14 @@ from cli import RESUME_HINT
 @click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="Collect DART-style demonstrations with this much noise on the executed "
                    "actions (a fraction of the action range; see camp-cli collect).")
+@click.option("--table-only", is_flag=True,
+              help="Only write the table from the evaluations already in --out (collect, train "
+                   "and evaluate nothing): a long run's results so far.")
 @click.option("--quiet", is_flag=True)
 def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
           train_seeds: tuple, eval_episodes: int | None, workers: int | None,
-          obs_mode: str | None, overrides: tuple, action_noise: float, quiet: bool) -> None:
+          obs_mode: str | None, overrides: tuple, action_noise: float, table_only: bool,
+          quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
     from camp.bench import BenchConfig, run_bench
     from cli.train import _parse_overrides
@@ -42,7 +46,8 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
                       methods=list(methods) or ["camp", "dp"], n_demos=n_demos,
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
-                      overrides=_parse_overrides(overrides), action_noise=action_noise)
+                      overrides=_parse_overrides(overrides), action_noise=action_noise,
+                      table_only=table_only)
     click.get_current_context().meta[RESUME_HINT] = "the same command resumes where this stopped"
     try:
         run_bench(cfg, progress=not quiet)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
+
+import pytest
 
 from camp.bench import BenchConfig, markdown_table, run_bench
 
@@ -33,13 +36,31 @@ def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
     assert (tmp_path / "training_curves.png").stat().st_size > 0
     assert json.loads((tmp_path / "summary.json").read_text()) == summary
 
+    # the table of what is done so far: seeds and tasks not run are left out, nothing is run
+    partial = dataclasses.replace(cfg, tasks=["MemoryT/MultiGoals-v0", "MemoryT/PushT-v0"],
+                                  train_seeds=[0, 1], table_only=True)
+    summary = run_bench(partial, progress=False)
+    assert summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]["train_seeds"] == [0]
+    assert summary["tasks"]["MemoryT/PushT-v0"] == {}
+    assert not (tmp_path / "models" / "MemoryT_MultiGoals-v0__dp__2__s1").exists()
+    assert not list((tmp_path / "demos").glob("MemoryT_PushT*"))
+    assert "--table-only" not in summary["command"]  # the command reproduces the whole table
+    assert "| MemoryT/MultiGoals-v0 | " in (tmp_path / "summary.md").read_text()
+    with pytest.raises(ValueError, match="without --table-only"):
+        run_bench(dataclasses.replace(partial, methods=["camp"]), progress=False)
+
 
 def test_markdown_table_puts_paper_numbers_beside_ours():
     summary = {"tasks": {"MemoryT/PushT-v0": {
         "camp": {"success_rate": 0.9, "ci95": [0.79, 0.96], "paper": 98.0},
         "dp": {"success_rate": 0.5, "ci95": [0.36, 0.64], "paper": 94.0}}}}
     table = markdown_table(summary, ["camp", "dp"])
-    assert "| MemoryT/PushT-v0 | 90 [79, 96] | 98 | 50 [36, 64] | 94 |" in table
+    assert "| MemoryT/PushT-v0 | 90 [79, 96] | 98 | 50 [36, 64] | 94 | - |" in table
+    summary["tasks"]["MemoryT/PushT-v0"]["camp"]["train_seeds"] = [0, 1]
+    summary["tasks"]["MemoryT/PushT-v0"]["dp"]["train_seeds"] = [0, 1]
+    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith("| 94 | 0, 1 |")
+    summary["tasks"]["MemoryT/PushT-v0"]["dp"]["train_seeds"] = [0]
+    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith("| 94 | camp: 0, 1; dp: 0 |")
 
 
 def test_noise_injected_setting_gets_its_own_files(tmp_path):

@@ -113,3 +113,11 @@ def test_bad_input_prints_the_fix_without_a_traceback(demos, tmp_path, monkeypat
     monkeypatch.setenv("CAMP_DEBUG", "1")
     res = CliRunner().invoke(cli, args)
     assert isinstance(res.exception, ValueError)  # the traceback is kept for debugging
+
+
+def test_bench_table_only_on_an_empty_folder_says_what_to_run(tmp_path):
+    res = CliRunner().invoke(cli, ["bench", "--preset", "smoke", "--out", str(tmp_path),
+                                   "--task", TASK, "--table-only", "--quiet"])
+    assert res.exit_code == 1
+    assert "holds no evaluation" in res.output and "without --table-only" in res.output
+    assert not list((tmp_path / "demos").iterdir())  # nothing was collected
