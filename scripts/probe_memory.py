@@ -5,8 +5,8 @@ and actions, exactly as in training), then fits least-squares linear probes from
 code ``m_t`` (after VQ), (b) the LSTM state ``h_t`` (before VQ), (c) the current observation
 alone and (a) with (c), what the head sees, to the task's hidden progress flags stored in
 ``env_states`` (e.g. Multi-Goals' "done" flags). Half of the episodes fit the probe, the other
-half score it (accuracy of the rounded prediction, per flag). If (a) is no better than (c), the head cannot use what the code lacks.
-For a VQ memory, (d) the code index alone is scored by a lookup table: each codebook entry
+half score it (accuracy of the rounded prediction, per flag). If (a) is no better than (c), the
+head cannot use what the code lacks. For a VQ memory, (d) the code index alone is scored by a lookup table: each codebook entry
 predicts the majority flags of the training steps it quantized, which is the most any head can
 read from the discrete code, linear or not.
 
