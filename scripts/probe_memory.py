@@ -6,9 +6,9 @@ code ``m_t`` (after VQ), (b) the LSTM state ``h_t`` (before VQ), (c) the current
 alone and (a) with (c), what the head sees, to the task's hidden progress flags stored in
 ``env_states`` (e.g. Multi-Goals' "done" flags). Half of the episodes fit the probe, the other
 half score it (accuracy of the rounded prediction, per flag). If (a) is no better than (c), the
-head cannot use what the code lacks. For a VQ memory, (d) the code index alone is scored by a lookup table: each codebook entry
-predicts the majority flags of the training steps it quantized, which is the most any head can
-read from the discrete code, linear or not.
+head cannot use what the code lacks. For a VQ memory, (d) the code index alone is scored by a
+lookup table: each codebook entry predicts the majority flags of the training steps it
+quantized, which is the most any head can read from the discrete code, linear or not.
 
     python scripts/probe_memory.py --model RUN/models/TASK__camp__200__s0 \
         --demos RUN/demos/TASK__keypoints__200.h5 --hidden 10:13
