@@ -8,7 +8,7 @@ Every env is made the same way (``physx_cpu``, ``sapien_cpu`` rendering, ``pd_ee
 Panda with its wrist camera, so ``rgb`` renders two 128x128 cameras everywhere) and stepped with
 the same kind of action: the TCP's home pose plus a few centimetres of noise. Rates exclude
 resets. The target is at least half of PickCube's rate in each mode. ``--collect N`` also times
-``camp.demos.collect_demonstrations`` for N demonstrations per task (state mode, fast on CPU;
+``camp.evaluation.demos.collect_demonstrations`` for N demonstrations per task (state mode, fast on CPU;
 images are re-rendered on replay). Measurements on a shared machine are noisy.
 """
 
@@ -90,7 +90,7 @@ def main(state_steps: int, rgb_steps: int, collect_n: int, tasks: tuple, out: st
         print(f"{r['task']:28s} {r['mode']:6s} {r['raw_steps_per_s']:12.1f} {ad} {ratio}")
     collect = []
     if collect_n:
-        from camp.demos import collect_demonstrations
+        from camp.evaluation.demos import collect_demonstrations
 
         for t in task_ids:
             with tempfile.TemporaryDirectory() as d:

@@ -29,7 +29,10 @@ import torch
 
 from camp import CAMP, DiffusionPolicy
 from camp.data import Dataset, Episode
-from camp.training import MetricLogger, Trainer, build_flat_data
+from camp.data.flat import build_flat_data, fit_normalizer
+from camp.policies.camp.training import MemoryTrainer
+from camp.policies.dp.training import HeadTrainer
+from camp.training import MetricLogger
 
 
 def synthetic_pusht_like(n_episodes: int, length: int, seed: int = 0) -> Dataset:
@@ -112,20 +115,18 @@ def training(est_cls, preset: str, data: Dataset, steps: int, seed: int = 0
     est = est_cls(preset=preset, seed=seed, verbose=False)
     cfg = est._resolved_config()
     spec = est._data_spec(data, cfg)
-    from camp.normalize import Normalizer
-
-    arrays = {"action": np.concatenate([e.actions for e in data.episodes]),
-              "state": np.concatenate([e.obs["state"][:-1] for e in data.episodes])}
-    norm = Normalizer.fit(arrays)
+    norm = fit_normalizer(data.episodes, spec["lowdim_keys"])
     spec["target_dims"] = norm.varying("action").tolist()
     net = est._build_network(cfg, spec, torch.device("cpu"))
     flat = build_flat_data(data.episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
                            norm, cfg["horizon"], cfg["n_obs_steps"], net, torch.device("cpu"))
-    tr = Trainer(net, flat, cfg, seed, MetricLogger(None, []), False)
+    trainer = MemoryTrainer if net.memory is not None else HeadTrainer
+    tr = trainer(net, flat, cfg, seed, MetricLogger(None, []), False)
     out: dict[str, float] = {}
-    mb, b = cfg["memory_batch_size"], cfg["batch_size"]
+    b = cfg["batch_size"]
     mean_len = float(np.mean(flat.lengths))
-    if net.use_memory:
+    if net.memory is not None:
+        mb = cfg["memory_batch_size"]
         t0 = time.perf_counter()
         tr.pretrain(1)
         t0 = time.perf_counter()

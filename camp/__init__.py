@@ -1,23 +1,36 @@
 """CAMP: Compressed Action Memory Policy.
 
-The policy library of the project: the dataset format (:mod:`camp.data`), the CAMP estimator and
-its memoryless Diffusion Policy baseline, kinematics for absolute end-effector actions, and
-evaluation.
+The policy library of the project:
+
+=====================  =====================================================================
+``camp.base``          the estimator base every policy shares (params, predict/observe,
+                       save/load), :func:`load`, :class:`RolloutPolicy`
+``camp.policies``      one folder per policy (CAMP, the Diffusion Policy baseline) and the
+                       registry of method names
+``camp.nn``            network parts: U-Net, diffusion head, action memory, VQ, encoders
+``camp.data``          the trajectory format, importers, normalization, training tensors
+``camp.evaluation``    rollouts and success rates, demonstration collection, the bench, videos
+``camp.envs``          every task by its id; ``camp.kinematics``: the Panda's FK/IK
+=====================  =====================================================================
 """
 
 __version__ = "0.1.0"
 
 from camp import data  # noqa: E402,F401
 
-# The estimators import torch and diffusers (seconds); load them on first use so that code that
-# only reads datasets or runs envs does not pay for it.
-_LAZY = {"CAMP": "camp.estimator", "DiffusionPolicy": "camp.estimator",
-         "NotFittedError": "camp.estimator", "RolloutPolicy": "camp.estimator"}
+# The estimators import torch and diffusers (seconds), the evaluation the simulators: load them
+# on first use so that code that only reads datasets does not pay for it.
+_LAZY = {"CAMP": "camp.policies.camp.policy", "DiffusionPolicy": "camp.policies.dp.policy",
+         "NotFittedError": "camp.base", "RolloutPolicy": "camp.base", "load": "camp.base"}
+_SUBMODULES = ("base", "envs", "evaluation", "kinematics", "nn", "policies", "synthetic",
+               "train_state", "training")
 
 
 def __getattr__(name: str):
-    if name in _LAZY:
-        import importlib
+    import importlib
 
+    if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
+    if name in _SUBMODULES:
+        return importlib.import_module(f"camp.{name}")
     raise AttributeError(f"module 'camp' has no attribute {name!r}")

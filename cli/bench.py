@@ -39,7 +39,7 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
           obs_mode: str | None, overrides: tuple, action_noise: float, table_only: bool,
           quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
-    from camp.bench import BenchConfig, run_bench
+    from camp.evaluation.bench import BenchConfig, run_bench
     from cli.train import _parse_overrides
 
     cfg = BenchConfig(suite=suite, preset=preset, out=out, tasks=list(tasks),

@@ -23,7 +23,7 @@ import click
 def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
             max_attempts: int | None, action_noise: float, quiet: bool) -> None:
     """Collect expert demonstrations; only successful episodes are kept."""
-    from camp.demos import collect_demonstrations
+    from camp.evaluation.demos import collect_demonstrations
 
     if not out.endswith(".h5"):
         raise click.BadParameter("must end in .h5 (a .json is written beside it)", param_hint="--out")

@@ -33,7 +33,7 @@ def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: 
     """Evaluate a policy: success rate with a 95% interval, per-episode results."""
     from camp.data import load_dataset
     from camp.evaluation import evaluate_policy
-    from camp.policy_io import trained_obs_mode
+    from camp.base import trained_obs_mode
 
     exclude = [ep.seed for ep in load_dataset(demos)] if demos else None
     obs_mode = obs_mode or trained_obs_mode(policy_dir) or "state"

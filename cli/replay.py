@@ -14,7 +14,7 @@ import click
 def replay(demos: str, episode: int, video: str | None, fps: int) -> None:
     """Replay one episode step by step and check it reproduces the recorded states exactly."""
     from camp.data import DatasetError
-    from camp.demos import replay_episode
+    from camp.evaluation.demos import replay_episode
 
     try:
         r = replay_episode(demos, episode, video=video, fps=fps, progress=True)

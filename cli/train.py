@@ -51,10 +51,9 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
     The training state is saved in the run folder every few minutes and when stopped; the same
     command with ``--run-dir`` set to that folder resumes it.
     """
-    import camp
-    from camp.bench import METHODS
     from camp.data import load_dataset
-    from camp.estimator import run_name
+    from camp.policies import METHODS, make_policy
+    from camp.training import run_name
 
     if method not in METHODS:
         raise click.BadParameter(f"unknown method {method!r}; choose from {sorted(METHODS)}",
@@ -63,10 +62,8 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
     if dataset.env_id is not None and dataset.env_id != task:
         raise click.UsageError(f"{demos} holds demonstrations of {dataset.env_id}, not {task}: "
                                f"pass --task {dataset.env_id} or other demos")
-    cls_name, params = METHODS[method]
-    kwargs = {**params, **_parse_overrides(overrides)}
-    est = getattr(camp, cls_name)(preset=preset, seed=seed, device=device, verbose=not quiet,
-                                  **kwargs)
+    est = make_policy(method, preset=preset, seed=seed, device=device, verbose=not quiet,
+                      **_parse_overrides(overrides))
     if (out is None) == (run_dir is None):
         raise click.UsageError("pass --out (a new run folder in it) or --run-dir (that folder)")
     folder = Path(run_dir) if run_dir is not None else Path(out) / run_name(task, method, seed)

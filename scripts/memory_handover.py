@@ -26,8 +26,8 @@ from pathlib import Path
 
 from camp import envs
 from camp.data import load_dataset
-from camp.demos import collect_demonstrations
-from camp.estimator import load
+from camp.evaluation.demos import collect_demonstrations
+from camp.base import load
 
 TASK = "MemoryT/MultiGoals-v0"
 FRESH_SEED = 200_000  # fresh demonstrations: far from training (0 up) and evaluation (10^6 up)

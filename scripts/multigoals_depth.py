@@ -58,7 +58,7 @@ def demo_depths(path: str, episodes: int) -> np.ndarray:
 
 def policy_depths(model: str, episodes: int, obs_mode: str, seed: int,
                   max_steps: int | None = None) -> list[dict]:
-    from camp.estimator import load
+    from camp.base import load
 
     policy = load(model).as_policy()
     env = envs.make_env(TASK, obs_mode=obs_mode,

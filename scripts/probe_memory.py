@@ -26,9 +26,9 @@ import argparse
 import numpy as np
 import torch
 
-from camp.estimator import load as load_estimator
+from camp.base import load as load_estimator
 from camp.data import load_dataset
-from camp.training import build_flat_data
+from camp.data.flat import build_flat_data
 
 
 def main() -> None:

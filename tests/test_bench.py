@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from camp.bench import BenchConfig, markdown_table, run_bench
+from camp.evaluation.bench import BenchConfig, markdown_table, run_bench
 
 
 def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):

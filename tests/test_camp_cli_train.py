@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from cli.main import cli
 from camp.data import DatasetWriter
-from camp.estimator import load
+from camp.base import load
 from camp.synthetic import cue_dataset
 
 
@@ -50,7 +50,7 @@ def test_train_refuses_demos_of_another_task(tmp_path):
 
 
 def test_policy_io_loads_a_saved_folder(tmp_path):
-    from camp.policy_io import load_policy
+    from camp.base import load_policy
     from camp import CAMP
 
     est = CAMP(preset="smoke", seed=0, verbose=False, pretrain_steps=3, warmup_steps=2,

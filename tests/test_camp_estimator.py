@@ -208,7 +208,7 @@ def test_save_load_round_trip(fitted, tmp_path):
                  "meta.json"):
         assert (path / name).exists()
     meta = json.loads((path / "meta.json").read_text())
-    assert meta["format_version"] == camp.estimator.FORMAT_VERSION
+    assert meta["format_version"] == camp.base.FORMAT_VERSION
     assert meta["camp"] == camp.__version__
     loaded = CAMP.load(path)
     assert type(loaded) is CAMP and loaded.get_params() == fitted.get_params()
@@ -232,7 +232,7 @@ def test_dp_round_trip_and_fit_from_file(data, tmp_path):
     dp = DiffusionPolicy(seed=1, **FAST).fit(str(h5), run_dir=tmp_path / "run")
     assert dp.spec_["env_id"] == "Synthetic/Cue-v0"
     assert dp.model_.memory is None and dp.config_["n_obs_steps"] == 2
-    loaded = camp.estimator.load(tmp_path / "run" / "checkpoint")
+    loaded = camp.base.load(tmp_path / "run" / "checkpoint")
     assert type(loaded) is DiffusionPolicy
     obs = cue_observations(1)[:16]
     np.testing.assert_array_equal(_dp_rollout(loaded, obs), _dp_rollout(dp, obs))

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from camp.diffusion import DiffusionHead
-from camp.unet import ConditionalUnet1D
+from camp.nn.diffusion import DiffusionHead
+from camp.nn.unet import ConditionalUnet1D
 
 
 def test_unet_shapes_and_horizon_check():

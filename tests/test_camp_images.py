@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from camp import CAMP, DiffusionPolicy
-from camp.encoders import ResNet18Encoder, SpatialSoftmax
+from camp.nn.encoders import ResNet18Encoder, SpatialSoftmax
 from camp.synthetic import cue_image_dataset
 
 FAST = dict(preset="smoke", verbose=False, pretrain_steps=10, warmup_steps=6, finetune_steps=6,
@@ -94,7 +94,7 @@ def test_memory_sees_the_third_person_view_only(tmp_path):
 def test_pusht_pixels_agent_pos_demonstrations(tmp_path):
     """A smoke fit on real Push-T image demonstrations and predict on the env's observations."""
     pytest.importorskip("pusht_tasks")
-    from camp.demos import collect_demonstrations
+    from camp.evaluation.demos import collect_demonstrations
     from camp.envs import make_env
 
     out = tmp_path / "pusht.h5"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from camp.memory import (ActionMemory, TrajectoryBasis, consistency_loss, dct_basis, dft_basis,
+from camp.nn.memory import (ActionMemory, TrajectoryBasis, consistency_loss, dct_basis, dft_basis,
                          past_windows, reconstruction_loss)
 
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from camp.vq import VectorQuantizer, perplexity, usage
+from camp.nn.vq import VectorQuantizer, perplexity, usage
 
 
 def test_forward_is_the_nearest_code():

@@ -19,7 +19,7 @@ import torch
 
 from camp import CAMP, envs
 from camp.data import load_dataset
-from camp.demos import collect_demonstrations
+from camp.evaluation.demos import collect_demonstrations
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "MemoryT/MultiGoals-v0"

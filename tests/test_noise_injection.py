@@ -9,9 +9,9 @@ import torch
 from gymnasium.spaces import Box
 
 from camp.data import load_dataset, read_meta
-from camp.demos import ActionNoise, collect_demonstrations, replay_episode
-from camp.normalize import Normalizer
-from camp.training import build_flat_data, infer_obs_spec
+from camp.evaluation.demos import ActionNoise, collect_demonstrations, replay_episode
+from camp.data.normalize import Normalizer
+from camp.data.flat import build_flat_data, infer_obs_spec
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import torch
 from diffusers import DDIMScheduler, DDPMScheduler
 from torch import nn
 
-from camp.unet import ConditionalUnet1D
+from camp.nn.unet import ConditionalUnet1D
 
 
 class DiffusionHead(nn.Module):

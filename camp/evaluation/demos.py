@@ -25,7 +25,7 @@ from tqdm.auto import tqdm
 
 from camp import envs
 from camp.data import DatasetWriter, load_dataset, read_meta, stack_steps
-from camp.video import annotate, write_video
+from camp.evaluation.video import annotate, write_video
 
 
 def _reset_expert(expert: Any, seed: int) -> None:

@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 
 from camp import envs
 from camp.data import versions
-from camp.video import annotate, write_video
+from camp.evaluation.video import annotate, write_video
 
 EVAL_SEED_OFFSET = 1_000_000
 
@@ -87,7 +87,7 @@ class EvalResult:
 
 def _as_rollout_policy(policy: Any) -> Any:
     if isinstance(policy, (str, Path)):
-        from camp.policy_io import load_estimator
+        from camp.base import load as load_estimator
 
         policy = load_estimator(policy)
     if hasattr(policy, "as_policy"):

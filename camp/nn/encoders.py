@@ -13,6 +13,8 @@ central at inference, as Diffusion Policy's random-crop augmentation.
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -151,3 +153,24 @@ class LowDimEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+def image_encoder_for(spec: dict[str, Any], cfg: dict[str, Any]) -> ResNet18Encoder | None:
+    """The image encoder ``f_psi`` shared by every camera of ``spec`` (None without cameras).
+
+    Parameters
+    ----------
+    spec
+        ``image_keys`` and ``image_shapes`` (C, H, W per camera) of the data.
+    cfg
+        ``image_feature_dim``, ``encoder_width``, ``num_keypoints``, ``image_crop``.
+    """
+    keys = list(spec["image_keys"])
+    if not keys:
+        return None
+    channels = {spec["image_shapes"][k][0] for k in keys}
+    if len(channels) != 1:
+        raise ValueError(f"the shared image encoder needs the same number of channels in "
+                         f"every camera, got {channels}")
+    return ResNet18Encoder(channels.pop(), cfg["image_feature_dim"], cfg["encoder_width"],
+                           cfg["num_keypoints"], cfg["image_crop"])

@@ -3,8 +3,9 @@
 ``run_bench`` works through a grid of (task, method, training seed) with one folder per step, so
 an interrupted run picks up where it stopped: a step whose output exists is not redone
 (demonstrations: the ``.json`` beside the ``.h5``; a model: its saved folder; an evaluation: its
-JSON). Methods are names in :data:`METHODS`, each a policy class and the hyperparameters that
-make it that variant, so ablations and data-scaling runs use the same machinery.
+JSON). Methods are names in :data:`camp.policies.METHODS`, each a policy class and the
+hyperparameters that make it that variant, so ablations and data-scaling runs use the same
+machinery.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from typing import Any
 import numpy as np
 
 from camp.data import json_path_for, load_dataset
-from camp.evaluation import wilson_interval
+from camp.evaluation.rollouts import wilson_interval
+from camp.policies import make_policy
 
 SUITES: dict[str, list[str]] = {
     "memory-t": ["MemoryT/PushT-v0", "MemoryT/MultiGoals-v0", "MemoryT/SwapDirect-v0",
@@ -34,18 +36,6 @@ PAPER_RESULTS: dict[str, dict[str, float]] = {
     "MemoryT/SwapDirect-v0": {"dp": 74.0, "camp": 94.0},
     "MemoryT/SwapShuffle-v0": {"dp": 48.0, "camp": 92.0},
     "MemoryT/FindTrack-v0": {"dp": 62.0, "camp": 90.0},
-}
-
-#: method name -> (estimator class name in camp, hyperparameters that define the variant)
-METHODS: dict[str, tuple[str, dict[str, Any]]] = {
-    "camp": ("CAMP", {}),
-    "dp": ("DiffusionPolicy", {}),
-    "camp-raw": ("CAMP", {"recon_target": "raw"}),
-    "camp-dft": ("CAMP", {"recon_target": "dft"}),
-    "camp-novq": ("CAMP", {"vq": False}),
-    "camp-joint": ("CAMP", {"schedule": "joint"}),
-    "camp-freeze": ("CAMP", {"schedule": "freeze"}),
-    "camp-finetune": ("CAMP", {"schedule": "finetune"}),
 }
 
 
@@ -78,17 +68,6 @@ BENCH_PRESETS: dict[str, BenchPreset] = {
 }
 
 DEMO_SEED = 0  # demonstrations use seeds DEMO_SEED, DEMO_SEED + 1, ...; evaluation starts at 10^6
-
-
-def make_estimator(method: str, preset: str, seed: int, **overrides: Any):
-    """The estimator of a bench method (``camp``, ``dp`` or an ablation name in :data:`METHODS`)."""
-    import camp
-
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose from {sorted(METHODS)}")
-    cls_name, params = METHODS[method]
-    cls = getattr(camp, cls_name)
-    return cls(preset=preset, seed=seed, **{**params, **overrides})
 
 
 @dataclass
@@ -124,8 +103,8 @@ def _log(msg: str) -> None:
 
 def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     """Run (or resume) the whole pipeline; returns the summary that is also written as JSON."""
-    from camp.demos import collect_demonstrations
-    from camp.evaluation import evaluate_policy
+    from camp.evaluation.demos import collect_demonstrations
+    from camp.evaluation.rollouts import evaluate_policy
 
     if cfg.suite not in SUITES:
         raise ValueError(f"unknown suite {cfg.suite!r}; choose from {sorted(SUITES)}")
@@ -161,8 +140,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                     _log(f"{name}: trained model exists")
                 else:
                     _log(f"{name}: training ({cfg.preset})")
-                    est = make_estimator(method, p.policy_preset, seed, verbose=progress,
-                                         **cfg.overrides)
+                    est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
+                                      **cfg.overrides)
                     est.fit(str(demos), run_dir=str(out / "runs" / name))
                     est.save(str(model_dir))
                 eval_path = out / "evals" / f"{name}.json"

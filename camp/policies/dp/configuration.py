@@ -1,0 +1,77 @@
+"""Hyperparameter presets of the diffusion-head policies: observation encoders, head, training.
+
+Diffusion Policy uses these as they are; CAMP (:mod:`camp.policies.camp.configuration`) adds its
+memory's to them, so that both methods run the same head at the same budget. A preset is a full
+set of defaults; every estimator parameter left at ``None`` takes the preset's value, and an
+explicit parameter overrides it (``DiffusionPolicy(preset="cpu", finetune_steps=500)``).
+
+``smoke``
+    Seconds on a laptop core: tiny networks and a few dozen steps. For tests and the README's
+    end-to-end run; it learns only the simplest tasks.
+``cpu``
+    A budget for 2 CPU cores, under an hour per model on low-dimensional observations (one
+    thread: DP ~22 min, CAMP ~30 min on Multi-Goals): a U-Net of ~1.3M parameters instead of
+    ~65M (``(32, 64, 128)``: a 16-step DDIM chunk in ~25 ms at batch 1 on one core;
+    ``spec/platform.md``), head batches of 64 instead of 256 for 3x the steps in a little more
+    time (a step costs 40 ms at 64 and 110 ms at 256 on one thread; Multi-Goals CAMP, 200
+    demos: 26% after 8k steps at 256, 36% after 24k at 64), and larger learning rates than the
+    paper. At this budget CAMP's head barely uses the memory; 4x the head steps
+    (``warmup_steps=48000, finetune_steps=48000``, ~100 min for CAMP) gave Multi-Goals CAMP 52%
+    against DP 41% over two seeds (``docs/results/memory_t``).
+``paper``
+    The paper's hyperparameters (its appendix table): H 8, DDPM 100 / DDIM 16, EMA power 0.75,
+    batch 256, AdamW lr 1e-4, weight decay 1e-6, cosine schedule; Diffusion Policy's U-Net
+    ``(256, 512, 1024)`` and ResNet-18 with random crops. The paper gives no step counts or
+    n_action_steps; the values here are our choice.
+
+Head steps: ``warmup_steps + finetune_steps`` (CAMP's frozen warm-up and its finetuning; DP
+trains its head for the same number of steps).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+_COMMON: dict[str, Any] = {
+    # observations
+    "lowdim_encoder": "identity", "lowdim_feature_dim": 64, "image_feature_dim": 64,
+    "encoder_width": 64, "num_keypoints": 32, "image_crop": 1.0,
+    # head
+    "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
+    "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,
+    # optimisation
+    "warmup_steps": 20000, "finetune_steps": 80000, "lr": 1e-4, "weight_decay": 1e-6,
+    "batch_size": 256, "lr_warmup_steps": 500, "ema_power": 0.75, "log_every": 100,
+}
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {**_COMMON, "image_crop": 0.9},
+    "cpu": {**_COMMON,
+            "down_dims": (32, 64, 128), "step_embed_dim": 64, "encoder_width": 32,
+            "warmup_steps": 12000, "finetune_steps": 12000, "batch_size": 64, "lr": 3e-4,
+            "lr_warmup_steps": 200, "log_every": 50},
+    "smoke": {**_COMMON,
+              "lowdim_feature_dim": 16, "image_feature_dim": 16, "encoder_width": 8,
+              "num_keypoints": 8, "horizon": 4, "n_action_steps": 4, "down_dims": (32, 64),
+              "step_embed_dim": 32, "warmup_steps": 40, "finetune_steps": 40, "lr": 1e-3,
+              "batch_size": 64, "lr_warmup_steps": 10, "log_every": 10},
+}
+
+
+def head_steps(cfg: dict[str, Any]) -> int:
+    """The head's training steps: ``warmup_steps + finetune_steps``."""
+    return int(cfg["warmup_steps"]) + int(cfg["finetune_steps"])
+
+
+def validate(cfg: dict[str, Any]) -> None:
+    """Raise ``ValueError`` naming the setting when the head's configuration cannot work."""
+    if not 1 <= cfg["n_action_steps"] <= cfg["horizon"]:
+        raise ValueError(f"n_action_steps must be in [1, horizon={cfg['horizon']}], got "
+                         f"{cfg['n_action_steps']}")
+    if cfg["n_obs_steps"] < 1:
+        raise ValueError(f"n_obs_steps must be >= 1, got {cfg['n_obs_steps']}")
+    for k in ("warmup_steps", "finetune_steps"):
+        if int(cfg[k]) < 0:
+            raise ValueError(f"{k} must be >= 0, got {cfg[k]}")
+    if head_steps(cfg) < 1:
+        raise ValueError("warmup_steps + finetune_steps must be >= 1 (the head must train)")

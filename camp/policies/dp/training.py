@@ -1,0 +1,235 @@
+"""Training a diffusion action head: the DDPM loss on action chunks, EMA weights for inference.
+
+The head steps form one optimizer run with one cosine schedule. Parameter groups: the head's
+(:meth:`DiffusionNetwork.head_parameters`), the shared encoders', and whatever a subclass adds
+(CAMP's LSTM at ``alpha * lr``). EMA of all weights (power ``ema_power``) runs over the head
+steps and gives the inference weights.
+
+A step draws ``batch_size`` samples (flat step indices); the condition is the observation
+features of each sample's history ``o_{t-n+1} .. o_t`` and a subclass's context (CAMP's memory
+code). While the encoders are frozen (CAMP's warm-up) the features come without gradients, or
+from :attr:`HeadTrainer.feat_cache` when a subclass filled it.
+
+A subclass (:class:`camp.policies.camp.training.MemoryTrainer`) changes a step through
+:meth:`HeadTrainer._batch` (which samples, and the context and extra loss) and adds stages of
+its own; anything a later step depends on must be in the saved state (:meth:`_save_if_due`,
+:meth:`_restore` and the ``_extra_state`` / ``_restore_extra`` hooks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from camp.data.flat import FlatData
+from camp.policies.dp.modeling import DiffusionNetwork
+from camp.train_state import TrainState
+from camp.training import MetricLogger, RunningMean, adamw, cosine_schedule
+
+
+@dataclass
+class HeadBatch:
+    """The samples of one head step.
+
+    Attributes
+    ----------
+    pos
+        Flat step indices ``(B,)``.
+    frozen
+        Whether the encoders are frozen this step (features without gradients).
+    context
+        What the head's condition gets besides the observations (CAMP's memory code), or None.
+    loss
+        A loss added to the action loss (CAMP's VQ loss), or None.
+    aux
+        Whatever the subclass wants back in :meth:`HeadTrainer._record`.
+    """
+
+    pos: torch.Tensor
+    frozen: bool = False
+    context: torch.Tensor | None = None
+    loss: torch.Tensor | None = None
+    aux: dict[str, Any] = field(default_factory=dict)
+
+
+class HeadTrainer:
+    """Runs the head training of one fit on a :class:`DiffusionNetwork`.
+
+    Parameters
+    ----------
+    net, data, cfg
+        The network, the flat dataset and the resolved hyperparameters.
+    seed
+        Seeds the data order (numpy Generator) and the training noise (torch Generator).
+    logger
+        Where metrics go.
+    verbose
+        Progress bars when true.
+    state
+        Saves the trainer's state now and then, and holds a loaded one to resume from
+        (:mod:`camp.train_state`); None trains without saving.
+    """
+
+    def __init__(self, net: DiffusionNetwork, data: FlatData, cfg: dict[str, Any], seed: int,
+                 logger: MetricLogger, verbose: bool, state: TrainState | None = None) -> None:
+        self.net, self.data, self.cfg = net, data, cfg
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.logger, self.verbose = logger, verbose
+        self.summary: dict[str, Any] = {}
+        self.state = state
+        self.feat_cache: torch.Tensor | None = None
+
+    # --- saved state ---------------------------------------------------------------------------
+    def _save_if_due(self, stage: str, step: int, opt: torch.optim.Optimizer, sched: Any,
+                     mean: RunningMean, force: bool = False, **extra: Any) -> None:
+        if self.state is None or not (force or self.state.due()):
+            return
+        self.state.save(stage, step, {
+            "net": self.net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+            "mean": mean.state(), "rng": self.rng.bit_generator.state,
+            "gen": self.gen.get_state(), "summary": dict(self.summary),
+            "history": list(self.logger.history), **extra})
+
+    def _restore(self, saved: dict[str, Any], opt: torch.optim.Optimizer, sched: Any,
+                 mean: RunningMean) -> int:
+        """Load a saved state into the trainer; returns the step to go on from."""
+        self.net.load_state_dict(saved["net"])
+        opt.load_state_dict(saved["opt"])
+        sched.load_state_dict(saved["sched"])
+        mean.load(saved["mean"])
+        self.rng.bit_generator.state = saved["rng"]
+        self.gen.set_state(saved["gen"])
+        self.summary = dict(saved["summary"])
+        self.logger.reset(saved["history"])
+        if self.verbose:
+            print(f"[camp] resuming {saved['stage']} at step {saved['step']} from "
+                  f"{self.state.path}")
+        return int(saved["step"])
+
+    def _extra_state(self) -> dict[str, Any]:
+        """What a subclass adds to the saved state of the head stage."""
+        return {}
+
+    def _restore_extra(self, saved: dict[str, Any]) -> None:
+        """Restore what :meth:`_extra_state` saved."""
+
+    # --- pieces -------------------------------------------------------------------------------
+    def _encode(self, pos: torch.Tensor, keys: Sequence[str]) -> dict[str, torch.Tensor]:
+        d = self.data
+        return self.net.encode(d.lowdim[pos], {k: d.images[k][pos] for k in keys}, self.gen)
+
+    def _random_steps(self) -> torch.Tensor:
+        """``batch_size`` flat step indices drawn uniformly from the dataset."""
+        return torch.as_tensor(self.rng.integers(0, self.data.n_steps, int(self.cfg["batch_size"])),
+                               device=self.data.actions.device)
+
+    def _param_groups(self, memory_lr_scale: float) -> list[dict[str, Any]]:
+        """The optimizer's parameter groups: the head's and the encoders'."""
+        net, cfg = self.net, self.cfg
+        groups = [{"params": net.head_parameters(), "lr": cfg["lr"]}]
+        enc = net.encoder_parameters()
+        if enc:
+            groups.append({"params": enc, "lr": cfg["lr"]})
+        return groups
+
+    def _before_head(self, saved: dict[str, Any] | None, start: int, frozen_steps: int,
+                     stage: str) -> None:
+        """Called once the weights are in place and before the EMA starts (CAMP freezes its
+        memory and fills caches here)."""
+
+    def _batch(self, step: int, frozen_steps: int) -> HeadBatch:
+        """The samples of head step ``step``."""
+        return HeadBatch(self._random_steps())
+
+    def _record(self, batch: HeadBatch) -> dict[str, float]:
+        """Metrics of a finished step besides the action loss."""
+        return {}
+
+    def _log_extra(self, metrics: dict[str, float]) -> None:
+        """Add to the metrics of a log line."""
+
+    def _history_features(self, pos: torch.Tensor, frozen: bool) -> torch.Tensor:
+        """Observation features ``(B, n_obs_steps, F)`` of the histories ending at ``pos``."""
+        net = self.net
+        hist = self.data.history[pos]  # (B, n_obs)
+        if self.feat_cache is not None and frozen:
+            return self.feat_cache[hist]
+        if frozen:
+            with torch.no_grad():
+                feats = net.obs_features(self._encode(hist.reshape(-1), net.image_keys))
+            return feats.unflatten(0, hist.shape)
+        feats = net.obs_features(self._encode(hist.reshape(-1), net.image_keys))
+        return feats.unflatten(0, hist.shape)
+
+    # --- the stage ------------------------------------------------------------------------------
+    def train_head(self, steps: int, frozen_steps: int = 0, memory_lr_scale: float = 1.0,
+                   stage: str = "dp"):
+        """Train the action head (and the encoders, and a subclass's parts once unfrozen) on
+        ``L_DP`` plus a subclass's loss.
+
+        Parameters
+        ----------
+        steps
+            Head steps.
+        frozen_steps
+            Steps with the encoders and memory frozen (CAMP's warm-up; 0 for DP).
+        memory_lr_scale
+            The memory's learning rate relative to ``lr`` (CAMP's ``alpha``).
+        stage
+            Name of the schedule, for the progress bar.
+
+        Returns
+        -------
+        diffusers.training_utils.EMAModel
+            The EMA whose weights are the inference weights.
+        """
+        from diffusers.training_utils import EMAModel
+
+        net, cfg, data = self.net, self.cfg, self.data
+        groups = self._param_groups(memory_lr_scale)
+        for g in groups:
+            for p in g["params"]:
+                p.requires_grad_(True)
+        opt = adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+        sched = cosine_schedule(opt, cfg["lr_warmup_steps"], steps)
+        saved = self.state.take("head") if self.state is not None else None
+        start = 0
+        if saved is not None:  # the weights first: the frozen-memory caches come from them
+            self.net.load_state_dict(saved["net"])
+            start = int(saved["step"])
+        self._before_head(saved, start, frozen_steps, stage)
+        ema = EMAModel(net.parameters(), decay=0.9999, use_ema_warmup=True, inv_gamma=1.0,
+                       power=cfg["ema_power"], foreach=True)
+        mean = RunningMean()
+        if saved is not None:
+            self._restore(saved, opt, sched, mean)
+            ema.load_state_dict(saved["ema"])
+            self._restore_extra(saved)
+        net.train()
+        bar = tqdm(range(start, steps), desc=f"train head ({stage})", disable=not self.verbose,
+                   leave=False, initial=start, total=steps)
+        for step in bar:
+            batch = self._batch(step, frozen_steps)
+            cond = net.condition(self._history_features(batch.pos, batch.frozen), batch.context)
+            loss_dp = net.head.loss(data.chunks[batch.pos], cond, self.gen)
+            loss = loss_dp if batch.loss is None else loss_dp + batch.loss
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            ema.step(net.parameters())
+            mean.add(**{"train/loss_dp": loss_dp.item(), **self._record(batch)})
+            if (step + 1) % cfg["log_every"] == 0 or step + 1 == steps:
+                m = mean.pop()
+                m["train/lr"] = sched.get_last_lr()[0]
+                self._log_extra(m)
+                self.logger.log("train", step + 1, {"train/frozen": float(batch.frozen), **m})
+                bar.set_postfix(dp=f"{m['train/loss_dp']:.4f}")
+            self._save_if_due("head", step + 1, opt, sched, mean, ema=ema.state_dict(),
+                              **self._extra_state())
+        return ema
