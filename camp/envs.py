@@ -1,7 +1,8 @@
 """One entry point to every task of the project, whatever simulator it runs on.
 
 Task ids carry their benchmark in the namespace: ``MemoryT/...`` tasks live in
-:mod:`pusht_tasks` (pymunk), ``MemoryManip/...`` tasks in :mod:`maniskill_tasks` (ManiSkill 3).
+:mod:`pusht_tasks` (pymunk), ``MemoryManip/...`` tasks in :mod:`maniskill_tasks` (ManiSkill 3),
+and their PyBullet twins ``MemoryManipBullet/...`` in :mod:`pybullet_franka`.
 The task packages are imported lazily, so that using Memory-T-Bench never pays for importing
 SAPIEN.
 """
@@ -13,15 +14,15 @@ from typing import Any
 
 import gymnasium as gym
 
-_BACKENDS = {"MemoryT": "pusht_tasks", "MemoryManip": "maniskill_tasks"}
+_BACKENDS = {"MemoryT": "pusht_tasks", "MemoryManip": "maniskill_tasks", "MemoryManipBullet": "pybullet_franka"}
 
 
 def task_package(task_id: str):
     """The task package that defines ``task_id``."""
     namespace = task_id.split("/", 1)[0] if "/" in task_id else None
     if namespace not in _BACKENDS:
-        raise ValueError(f"unknown task id {task_id!r}: ids look like 'MemoryT/MultiGoals-v0' or "
-                         f"'MemoryManip/FindSoda-v0' (see `camp-cli tasks`)")
+        raise ValueError(f"unknown task id {task_id!r}: ids look like 'MemoryT/MultiGoals-v0', "
+                         f"'MemoryManip/FindSoda-v0' or 'MemoryManipBullet/StackLego-v0' (see `camp-cli tasks`)")
     pkg = importlib.import_module(_BACKENDS[namespace])
     if task_id not in pkg.TASK_IDS:
         raise ValueError(f"unknown task id {task_id!r}; {pkg.__name__} defines {list(pkg.TASK_IDS)}")

@@ -107,6 +107,14 @@ class PandaKinematics:
         lim = self.chain.get_joint_limits()
         self.lower = torch.as_tensor(lim[0], dtype=dtype, device=self.device)
         self.upper = torch.as_tensor(lim[1], dtype=dtype, device=self.device)
+        # the links moved by each revolute joint and its axis in that link's frame, for the
+        # geometric Jacobian from one FK pass (chain.jacobian runs its own FK, and at batch size 1
+        # it costs four times an FK: too slow for an IK inside every control step of a simulator)
+        frames = [f for f in self.chain._serial_frames if f.joint.joint_type != "fixed"]
+        self._jac_links = [f.name for f in frames] if all(f.joint.joint_type == "revolute" for f in frames) else None
+        if self._jac_links is not None:
+            self._jac_axes = torch.stack([f.joint.axis for f in frames]).to(dtype=dtype, device=self.device)
+        self._ee_link = ee_link
 
     @property
     def n_joints(self) -> int:
@@ -204,23 +212,40 @@ class PandaKinematics:
         self._check_q(q)
         q = q.reshape(-1, self.n_joints).expand(p.shape[0], -1).clone()
         eye = torch.eye(6, dtype=self.dtype, device=self.device)
+        measured = False  # whether err is the error at the final q
         for _ in range(max_iters):
-            err = self._pose_error(q, p, r)
+            m, jac = self._fk_and_jacobian(q)  # jac: (B, 6, 7), linear rows then angular, base frame
+            err = self._error_at(m, p, r)
             done = (err[:, :3].norm(dim=-1) < pos_tol) & (err[:, 3:].norm(dim=-1) < rot_tol)
-            if bool(done.all()):
+            measured = bool(done.all())
+            if measured:
                 break
-            jac = self.chain.jacobian(q)  # (B, 6, 7): linear rows, then angular, base frame
             jjt = jac @ jac.transpose(1, 2) + (damping ** 2) * eye
             dq = (jac.transpose(1, 2) @ torch.linalg.solve(jjt, err.unsqueeze(-1))).squeeze(-1)
             dq = dq * torch.clamp(max_step / dq.abs().amax(dim=-1, keepdim=True).clamp_min(1e-12), max=1.0)
             dq = torch.where(done.unsqueeze(-1), torch.zeros_like(dq), dq)
             q = torch.minimum(torch.maximum(q + dq, self.lower), self.upper)
-        err = self._pose_error(q, p, r)
+        if not measured:  # the last iteration moved q: measure where it ended
+            err = self._pose_error(q, p, r)
         conv = (err[:, :3].norm(dim=-1) < pos_tol * 10) & (err[:, 3:].norm(dim=-1) < rot_tol * 10)
         return self._out(q.reshape(*shape, self.n_joints), is_np), self._out(conv.reshape(shape), is_np)
 
+    def _fk_and_jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """End-effector transforms (B, 4, 4) and geometric Jacobians (B, 6, n) from one FK pass."""
+        if self._jac_links is None:  # a chain with prismatic joints: pytorch-kinematics' own Jacobian
+            return self.chain.forward_kinematics(q).get_matrix(), self.chain.jacobian(q)
+        fr = self.chain.forward_kinematics(q, end_only=False)
+        ms = torch.stack([fr[n].get_matrix() for n in self._jac_links], dim=1)  # (B, n, 4, 4)
+        m = fr[self._ee_link].get_matrix()
+        axis = (ms[..., :3, :3] @ self._jac_axes.unsqueeze(-1)).squeeze(-1)  # joint axes, base frame
+        lin = torch.cross(axis, m[:, None, :3, 3] - ms[..., :3, 3], dim=-1)
+        return m, torch.cat([lin, axis], dim=-1).transpose(1, 2)
+
     def _pose_error(self, q: torch.Tensor, p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-        m = self.chain.forward_kinematics(q).get_matrix()
+        return self._error_at(self.chain.forward_kinematics(q).get_matrix(), p, r)
+
+    @staticmethod
+    def _error_at(m: torch.Tensor, p: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
         dp = p - m[:, :3, 3]
         # rotation error as the axis-angle vector of R_target R_current^T (base frame)
         dr = pk.matrix_to_axis_angle(r @ m[:, :3, :3].transpose(1, 2))

@@ -26,6 +26,7 @@ from maniskill_tasks.definitions.common import (
     ROBOT_BASE_POS,
     ROBOT_HOME_QPOS,
     ROBOT_QPOS_NOISE,
+    draw_episode,
     gripper_state_from_width,
     quat_to_euler_xyz,
 )
@@ -114,9 +115,7 @@ class MemoryManipEnv(BaseEnv):
 
     def _draw_episode(self, key: int, options: dict | None):
         """The robot's joint noise and the episode (layout + hidden variable) drawn from ``key``."""
-        rng = np.random.default_rng(key)
-        noise = rng.normal(0.0, self.robot_init_qpos_noise, 7)
-        return noise, self.definition_sample(rng, options or {})
+        return draw_episode(key, self.definition_sample, self.robot_init_qpos_noise, options)
 
     def peek_episode(self, options: dict | None):
         """The episode the reset in progress will draw, without consuming the episode RNG.

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -22,7 +20,7 @@ _GREY = [0.45, 0.45, 0.48, 1.0]
 
 
 @register_env("MemoryManip/ButtonLightbulb-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
-class ButtonLightbulbEnv(MemoryManipEnv):
+class ButtonLightbulbEnv(D.ButtonLightbulbRules, MemoryManipEnv):
     """Button-Lightbulb: find which button lights the red-base bulb, then activate it.
 
     **Description.** Three identical spring-loaded push buttons sit on a panel; behind them stand
@@ -58,9 +56,6 @@ class ButtonLightbulbEnv(MemoryManipEnv):
     **Version.** v0: first version.
     """
 
-    N_SEARCH = D.N_BUTTONS
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    FAILURE_NAME = "repressed_wrong_button"
     third_camera_eye = (0.3, -0.3, 0.4)
     third_camera_target = (0.05, 0.0, 0.02)
 
@@ -121,14 +116,6 @@ class ButtonLightbulbEnv(MemoryManipEnv):
             out += [s.material for s in comp.render_shapes]
         return out
 
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
-
-    def _reset_progress(self) -> None:
-        self.status = np.zeros(D.N_BUTTONS, dtype=np.int64)
-        self.held = np.zeros(D.N_BUTTONS, dtype=np.int64)
-        self.repressed = False
-
     def _place_task_scene(self) -> None:
         ep = self.episode
         self.panel.set_root_pose(Pose.create_from_pq(torch.tensor([[ep.panel_x, ep.center_y, 0.0]], dtype=torch.float32)))
@@ -157,19 +144,11 @@ class ButtonLightbulbEnv(MemoryManipEnv):
         self._lit_shown = lit
 
     def _after_control_step(self) -> None:
-        self.status, self.held, repressed = D.update_progress(self.status, self.held, self.episode, self.depressions())
-        self.repressed = self.repressed or repressed
+        super()._after_control_step()
         self._show_lit()
 
-    def _task_vectors(self) -> dict[str, np.ndarray]:
-        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
-                "held": self.held.astype(np.float64), "repressed": np.array([float(self.repressed)])}
-
     def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
-        self.episode = D.ButtonLightbulbEpisode.from_vector(vecs["episode"])
-        self.status = np.round(vecs["status"]).astype(np.int64)
-        self.held = np.round(vecs["held"]).astype(np.int64)
-        self.repressed = bool(vecs["repressed"][0] > 0.5)
+        super()._set_task_vectors(vecs)
         for j in range(D.N_BUTTONS):
             for m in self._materials(self.bulb_bases[j]):
                 m.set_base_color(_RED if j == self.episode.red else _GREY)
@@ -177,24 +156,3 @@ class ButtonLightbulbEnv(MemoryManipEnv):
     def depressions(self) -> np.ndarray:
         """(3,) how far each button is pushed down (metres, 0 = released)."""
         return -_np(self.panel.get_qpos())[0]
-
-    def lit(self) -> np.ndarray:
-        """(3,) bool: which bulbs glow."""
-        return D.lit_bulbs(self.episode, self.depressions())
-
-    def visible_state(self) -> np.ndarray:
-        ep = self.episode
-        red = np.zeros(D.N_BUTTONS)
-        red[ep.red] = 1.0
-        return np.concatenate([self.depressions(), self.lit().astype(np.float64), red, [ep.panel_x, ep.center_y]])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.episode, self.held), "fail": bool(self.repressed)}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"mapping": list(self.episode.mapping), "target_button": self.episode.target_button,
-                "status": self.status.tolist(), "held": self.held.tolist(), "repressed": self.repressed}

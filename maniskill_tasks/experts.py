@@ -21,7 +21,7 @@ class WaypointExpert:
 
     Parameters
     ----------
-    env : an env from :func:`maniskill_tasks.make_env`.
+    env : an env from :func:`maniskill_tasks.make_env` or :func:`pybullet_franka.make_env`.
     seed : seeds the search order. ``None`` (default) derives it from the episode's own random
         key, so the same env seed gives the same demonstration.
     """
@@ -37,7 +37,9 @@ class WaypointExpert:
 
     @property
     def _task(self):
-        return self.env.unwrapped.base_env
+        # the ManiSkill adapter holds the task as base_env; the PyBullet twin is the task itself
+        u = self.env.unwrapped
+        return getattr(u, "base_env", u)
 
     def reset(self, seed: int | None = None) -> None:
         """Plan the current episode (call after ``env.reset``; ``act`` also re-plans on a new episode).

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -18,7 +16,7 @@ _PARKED_Z = -1.0
 
 
 @register_env("MemoryManip/ProbeInsert-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
-class ProbeInsertEnv(MemoryManipEnv):
+class ProbeInsertEnv(D.ProbeInsertRules, MemoryManipEnv):
     """Probe-Insert: find the one hole of three that takes the peg at full depth.
 
     **Description.** An orange square peg (2 x 2 x 10 cm) stands on the table beside a fixture
@@ -57,43 +55,26 @@ class ProbeInsertEnv(MemoryManipEnv):
     **Version.** v0: first version.
     """
 
-    N_SEARCH = D.N_HOLES
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    FAILURE_NAME = "reprobed_hole"
     third_camera_eye = (0.3, -0.35, 0.35)
     third_camera_target = (0.0, 0.0, 0.03)
 
     def _build_task_scene(self, options: dict) -> None:
         wood = sapien.render.RenderMaterial(base_color=[0.75, 0.62, 0.45, 1])
         dark = sapien.render.RenderMaterial(base_color=[0.12, 0.1, 0.08, 1])
-        h, top, hx = D.HOLE_HALF, D.FIXTURE_TOP, D.FIXTURE_HALF_X
-        ys = [(k - (D.N_HOLES - 1) / 2) * D.HOLE_PITCH for k in range(D.N_HOLES)]
-        y_end = ys[-1] + h + 0.03
         fb = self.scene.create_actor_builder()
-
-        def box(centre, half, mat=wood, collide=True):
+        for centre, half, solid in D.fixture_boxes():
             pose = sapien.Pose(p=list(centre))
-            if collide:
+            if solid:
                 fb.add_box_collision(pose=pose, half_size=list(half))
-            fb.add_box_visual(pose=pose, half_size=list(half), material=mat)
-
-        # along y: solid blocks at both ends and between the holes
-        edges = [-y_end] + [y for k in ys for y in (k - h, k + h)] + [y_end]
-        for y0, y1 in zip(edges[0::2], edges[1::2]):
-            box((0, (y0 + y1) / 2, top / 2), (hx, (y1 - y0) / 2, top / 2))
-        for y in ys:
-            for side in (-1, 1):  # in front of and behind each hole
-                box((side * (h + hx) / 2, y, top / 2), ((hx - h) / 2, h, top / 2))
-            # the same dark floor in every hole (visual only: the plugs below do the stopping)
-            box((0, y, D.SHALLOW_FLOOR - 0.001), (h, h, 0.001), dark, collide=False)
+            fb.add_box_visual(pose=pose, half_size=list(half), material=wood if solid else dark)
         fb.initial_pose = sapien.Pose(p=[D.FIXTURE_X, D.FIXTURE_Y, 0.0])
         self.fixture = fb.build_kinematic(name="fixture")
 
         self.plugs = []
-        for k in range(D.N_HOLES):
+        for k, y in enumerate(D.hole_offsets()):
             pb = self.scene.create_actor_builder()
-            pb.add_box_collision(half_size=[h - 0.0005, h - 0.0005, D.SHALLOW_FLOOR / 2])
-            pb.initial_pose = sapien.Pose(p=[D.FIXTURE_X, D.FIXTURE_Y + ys[k], _PARKED_Z - k])
+            pb.add_box_collision(half_size=list(D.PLUG_HALF))
+            pb.initial_pose = sapien.Pose(p=[D.FIXTURE_X, D.FIXTURE_Y + y, _PARKED_Z - k])
             self.plugs.append(pb.build_kinematic(name=f"plug_{k}"))
 
         grip = sapien.pysapien.physx.PhysxMaterial(1.5, 1.5, 0.0)
@@ -103,13 +84,6 @@ class ProbeInsertEnv(MemoryManipEnv):
                            material=sapien.render.RenderMaterial(base_color=[0.95, 0.5, 0.1, 1]))
         peg.initial_pose = sapien.Pose(p=[*D.PEG_XY, D.PEG_HALF[2]])
         self.peg = peg.build(name="peg")
-
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
-
-    def _reset_progress(self) -> None:
-        self.status = np.zeros(D.N_HOLES, dtype=np.int64)
-        self.reprobed = False
 
     def _place_task_scene(self) -> None:
         ep = self.episode
@@ -124,33 +98,6 @@ class ProbeInsertEnv(MemoryManipEnv):
             z = D.SHALLOW_FLOOR / 2 if floors[k] > D.DEEP_FLOOR else _PARKED_Z - k
             plug.set_pose(Pose.create_from_pq(torch.tensor([[*D.hole_xy(self.episode, k), z]], dtype=torch.float32)))
 
-    def _after_control_step(self) -> None:
-        self.status, reprobed = D.update_status(self.status, self.episode, self.peg_pose()[:3])
-        self.reprobed = self.reprobed or reprobed
-
-    def _task_vectors(self) -> dict[str, np.ndarray]:
-        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
-                "reprobed": np.array([float(self.reprobed)])}
-
-    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
-        self.episode = D.ProbeInsertEpisode.from_vector(vecs["episode"])
-        self.status = np.round(vecs["status"]).astype(np.int64)
-        self.reprobed = bool(vecs["reprobed"][0] > 0.5)
-
     def peg_pose(self) -> np.ndarray:
         """(7,) world pose of the peg (centre position, quaternion wxyz)."""
         return _np(self.peg.pose.raw_pose)[0]
-
-    def visible_state(self) -> np.ndarray:
-        ep = self.episode
-        return np.concatenate([self.peg_pose(), [ep.fixture_x, ep.fixture_y]])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.episode, self.peg_pose()[:3]), "fail": bool(self.reprobed)}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"deep": self.episode.deep, "status": self.status.tolist(), "reprobed": self.reprobed}

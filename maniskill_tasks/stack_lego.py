@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -15,7 +13,7 @@ from maniskill_tasks.definitions import stack_lego as D
 
 
 @register_env("MemoryManip/StackLego-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
-class StackLegoEnv(MemoryManipEnv):
+class StackLegoEnv(D.StackLegoRules, MemoryManipEnv):
     """Stack-Lego: find the one of two identical-looking blocks whose bottom stacks on the base.
 
     **Description.** A grey base block with a round stud on top stands between two green 4 cm
@@ -51,9 +49,6 @@ class StackLegoEnv(MemoryManipEnv):
     **Version.** v0: first version.
     """
 
-    N_SEARCH = D.N_BLOCKS
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    FAILURE_NAME = "retried_bad_block"
     third_camera_eye = (0.35, 0.0, 0.35)
     third_camera_target = (-0.05, 0.0, 0.02)
 
@@ -73,21 +68,13 @@ class StackLegoEnv(MemoryManipEnv):
         # scene is built because the scene is rebuilt at every reset (reconfiguration_freq=1)
         good = self._next_good(options)
         self.blocks = []
-        h, w, hb = D.BLOCK_HALF, D.WALL, D.BOTTOM_H
+        h = D.BLOCK_HALF
         grip = sapien.pysapien.physx.PhysxMaterial(1.0, 1.0, 0.0)
         for k in range(D.N_BLOCKS):
             b = self.scene.create_actor_builder()
             mat = sapien.render.RenderMaterial(base_color=green)
-            top = sapien.Pose(p=[0, 0, hb + (2 * h - hb) / 2])
-            b.add_box_collision(pose=top, half_size=[h, h, (2 * h - hb) / 2], material=grip, density=400)
-            if k == good:
-                for cx, cy, hx, hy in ((h - w / 2, 0, w / 2, h), (-h + w / 2, 0, w / 2, h),
-                                       (0, h - w / 2, h - w, w / 2), (0, -h + w / 2, h - w, w / 2)):
-                    b.add_box_collision(pose=sapien.Pose(p=[cx, cy, hb / 2]), half_size=[hx, hy, hb / 2],
-                                        material=grip, density=400)
-            else:
-                b.add_box_collision(pose=sapien.Pose(p=[0, 0, hb / 2]), half_size=[h, h, hb / 2], material=grip,
-                                    density=400)
+            for centre, half in D.block_collision_boxes(hollow=k == good):
+                b.add_box_collision(pose=sapien.Pose(p=list(centre)), half_size=list(half), material=grip, density=400)
             # the same visual for both: a plain cube (the cavity faces the table, out of view)
             b.add_box_visual(pose=sapien.Pose(p=[0, 0, h]), half_size=[h, h, h], material=mat)
             b.initial_pose = sapien.Pose(p=[D.ROW_X, D.BLOCK_Y[k], 0.0])
@@ -98,13 +85,6 @@ class StackLegoEnv(MemoryManipEnv):
         """The hidden variable of the episode this scene is being built for."""
         ep = self.peek_episode(options)
         return 0 if ep is None else ep.good
-
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
-
-    def _reset_progress(self) -> None:
-        self.status = np.zeros(D.N_BLOCKS, dtype=np.int64)
-        self.retried = False
 
     def _place_task_scene(self) -> None:
         ep = self.episode
@@ -117,38 +97,14 @@ class StackLegoEnv(MemoryManipEnv):
             blk.set_linear_velocity(torch.zeros(1, 3))
             blk.set_angular_velocity(torch.zeros(1, 3))
 
-    def _after_control_step(self) -> None:
-        self.status, retried = D.update_status(self.status, self.episode, self.block_poses())
-        self.retried = self.retried or retried
-
-    def _task_vectors(self) -> dict[str, np.ndarray]:
-        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
-                "retried": np.array([float(self.retried)])}
-
     def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
         episode = D.StackLegoEpisode.from_vector(vecs["episode"])
         if episode.good != self._built_good:
             raise RuntimeError("Stack-Lego: this state's hidden variable needs the other block geometry; reset with "
                                "the recorded episode's seed (and options) before restoring its state, as ManiSkill's "
                                "replay_trajectory does")
-        self.episode = episode
-        self.status = np.round(vecs["status"]).astype(np.int64)
-        self.retried = bool(vecs["retried"][0] > 0.5)
+        super()._set_task_vectors(vecs)
 
     def block_poses(self) -> np.ndarray:
         """(2, 7) world poses of the blocks (bottom face centre, quaternion wxyz)."""
         return np.stack([_np(b.pose.raw_pose)[0] for b in self.blocks])
-
-    def visible_state(self) -> np.ndarray:
-        return np.concatenate([self.block_poses().reshape(-1), D.base_xy(self.episode)])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.episode, self.block_poses(), self.gripper_width()),
-                "fail": bool(self.retried)}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"good": self.episode.good, "status": self.status.tolist(), "retried": self.retried}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -16,7 +14,7 @@ from maniskill_tasks.definitions import uncover_blocks as D
 
 
 @register_env("MemoryManip/UncoverBlocks-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
-class UncoverBlocksEnv(MemoryManipEnv):
+class UncoverBlocksEnv(D.UncoverBlocksRules, MemoryManipEnv):
     """Uncover-Blocks: find the red block under one of three identical upturned cups.
 
     **Description.** Three identical grey covers (upturned square cups, open at the bottom, with a
@@ -48,44 +46,24 @@ class UncoverBlocksEnv(MemoryManipEnv):
     **Version.** v0: first version.
     """
 
-    N_SEARCH = D.N_COVERS
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    FAILURE_NAME = "relifted_empty_cover"
     third_camera_eye = (0.35, 0.0, 0.4)
     third_camera_target = (-0.05, 0.0, 0.02)
 
     def _build_task_scene(self, options: dict) -> None:
         grey = sapien.render.RenderMaterial(base_color=[0.6, 0.62, 0.66, 1])
         dark = sapien.render.RenderMaterial(base_color=[0.2, 0.2, 0.22, 1])
-        hx, hy, hz = D.COVER_HALF
-        w = D.COVER_WALL
         self.covers = []
         for k in range(D.N_COVERS):
             b = self.scene.create_actor_builder()
             # actor frame at the rim's centre, so the pose's z is the height the cover is lifted
-            parts = [
-                ((0, 0, 2 * hz - w / 2), (hx, hy, w / 2), grey),  # top plate
-                ((hx - w / 2, 0, hz - w / 2), (w / 2, hy, hz - w / 2), grey),
-                ((-hx + w / 2, 0, hz - w / 2), (w / 2, hy, hz - w / 2), grey),
-                ((0, hy - w / 2, hz - w / 2), (hx - w, w / 2, hz - w / 2), grey),
-                ((0, -hy + w / 2, hz - w / 2), (hx - w, w / 2, hz - w / 2), grey),
-                ((0, 0, D.KNOB_Z), D.KNOB_HALF, dark),
-            ]
-            for centre, half, mat in parts:
+            for centre, half, knob in D.cover_parts():
                 pose = sapien.Pose(p=list(centre))
                 b.add_box_collision(pose=pose, half_size=list(half), density=500)
-                b.add_box_visual(pose=pose, half_size=list(half), material=mat)
+                b.add_box_visual(pose=pose, half_size=list(half), material=dark if knob else grey)
             b.initial_pose = sapien.Pose(p=[D.ROW_X, (k - 1) * D.PITCH, 0.0])
             self.covers.append(b.build(name=f"cover_{k}"))
         self.block = actors.build_cube(self.scene, D.BLOCK_HALF, [0.85, 0.1, 0.1, 1], "block",
                                        initial_pose=sapien.Pose(p=[D.ROW_X, 0.0, D.BLOCK_HALF]))
-
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
-
-    def _reset_progress(self) -> None:
-        self.status = np.zeros(D.N_COVERS, dtype=np.int64)
-        self.relifted = False
 
     def _place_task_scene(self) -> None:
         ep = self.episode
@@ -97,19 +75,6 @@ class UncoverBlocksEnv(MemoryManipEnv):
         self.block.set_linear_velocity(torch.zeros(1, 3))
         self.block.set_angular_velocity(torch.zeros(1, 3))
 
-    def _after_control_step(self) -> None:
-        self.status, relifted = D.update_status(self.status, self.cover_poses()[:, 2])
-        self.relifted = self.relifted or relifted
-
-    def _task_vectors(self) -> dict[str, np.ndarray]:
-        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
-                "relifted": np.array([float(self.relifted)])}
-
-    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
-        self.episode = D.UncoverBlocksEpisode.from_vector(vecs["episode"])
-        self.status = np.round(vecs["status"]).astype(np.int64)
-        self.relifted = bool(vecs["relifted"][0] > 0.5)
-
     def cover_poses(self) -> np.ndarray:
         """(3, 7) world poses of the covers (rim centre position, quaternion wxyz)."""
         return np.stack([_np(c.pose.raw_pose)[0] for c in self.covers])
@@ -117,18 +82,3 @@ class UncoverBlocksEnv(MemoryManipEnv):
     def block_position(self) -> np.ndarray:
         """World position of the block's centre."""
         return _np(self.block.pose.p)[0]
-
-    def visible_state(self) -> np.ndarray:
-        covers, b = self.cover_poses(), self.block_position()
-        visible = D.block_visible(b, covers[:, :3])
-        return np.concatenate([covers.reshape(-1), b if visible else np.zeros(3), [float(visible)]])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.block_position(), self.cover_poses()[:, :3]), "fail": bool(self.relifted)}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"block": self.episode.block, "status": self.status.tolist(), "relifted": self.relifted}

@@ -133,3 +133,11 @@ def test_joint_recording_to_ee_actions_drives_pd_ee_pose_to_the_same_place(kin):
     tcp = env.agent.tcp.pose.p.numpy()[0] - env.agent.robot.pose.p.numpy()[0]
     env.close()
     np.testing.assert_allclose(tcp, actions[-1, :3], atol=3e-3)
+
+
+def test_one_pass_jacobian_matches_pytorch_kinematics(kin):
+    # the IK's Jacobian comes from one FK pass; it must be pytorch-kinematics' own
+    q = torch.as_tensor(random_q(kin, 8, seed=3), dtype=kin.dtype)
+    m, jac = kin._fk_and_jacobian(q)
+    torch.testing.assert_close(jac, kin.chain.jacobian(q), atol=1e-6, rtol=0)
+    torch.testing.assert_close(m, kin.chain.forward_kinematics(q).get_matrix())

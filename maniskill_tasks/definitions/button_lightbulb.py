@@ -16,6 +16,7 @@ again after its probe lit a grey-base bulb is the task's failure mode.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -177,3 +178,65 @@ def expert_plan(ep: ButtonLightbulbEpisode, order: np.ndarray) -> list[Waypoint]
             break
         plan += [Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home")]
     return plan
+
+
+class ButtonLightbulbRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides
+    ``depressions()`` (how far each button is pushed down, metres) and ``self.episode``; this
+    class keeps the task progress, the visible state, success and failure, and the expert's plan.
+    """
+
+    N_SEARCH = N_BUTTONS
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    FAILURE_NAME = "repressed_wrong_button"
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    episode: ButtonLightbulbEpisode
+
+    def depressions(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> ButtonLightbulbEpisode:
+        return sample_episode(rng, options)
+
+    def _reset_progress(self) -> None:
+        self.status = np.zeros(N_BUTTONS, dtype=np.int64)
+        self.held = np.zeros(N_BUTTONS, dtype=np.int64)
+        self.repressed = False
+
+    def _after_control_step(self) -> None:
+        self.status, self.held, repressed = update_progress(self.status, self.held, self.episode, self.depressions())
+        self.repressed = self.repressed or repressed
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
+                "held": self.held.astype(np.float64), "repressed": np.array([float(self.repressed)])}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = ButtonLightbulbEpisode.from_vector(vecs["episode"])
+        self.status = np.round(vecs["status"]).astype(np.int64)
+        self.held = np.round(vecs["held"]).astype(np.int64)
+        self.repressed = bool(vecs["repressed"][0] > 0.5)
+
+    def lit(self) -> np.ndarray:
+        """(3,) bool: which bulbs glow."""
+        return lit_bulbs(self.episode, self.depressions())
+
+    def visible_state(self) -> np.ndarray:
+        """Depressions (3), lit bulbs (3), red-base one-hot (3), panel xy (2)."""
+        ep = self.episode
+        red = np.zeros(N_BUTTONS)
+        red[ep.red] = 1.0
+        return np.concatenate([self.depressions(), self.lit().astype(np.float64), red, [ep.panel_x, ep.center_y]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.episode, self.held), "fail": bool(self.repressed)}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"mapping": list(self.episode.mapping), "target_button": self.episode.target_button,
+                "status": self.status.tolist(), "held": self.held.tolist(), "repressed": self.repressed}

@@ -16,7 +16,7 @@ turns into a quaternion. Quaternions are ``(w, x, y, z)`` as in SAPIEN.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -41,6 +41,28 @@ GRIPPER_CLOSED = -1.0
 #: TCP orientation with the gripper pointing straight down (XYZ Euler, base frame); the third
 #: angle (yaw) is set per task.
 DOWN = np.array([np.pi, 0.0, 0.0])
+
+
+def episode_key_from_seed(seed: int) -> int:
+    """The episode key a reset with ``seed`` draws, the way ManiSkill does.
+
+    ManiSkill seeds its episode RNG (a legacy ``RandomState``) with the reset seed and the task
+    draws the key as its first number; the PyBullet twin draws the same, so that one seed gives
+    the same layout and hidden variable in both simulators.
+    """
+    return int(np.random.RandomState(int(seed)).randint(2**31))
+
+
+def draw_episode(key: int, sample: Callable[[np.random.Generator, dict], Any], qpos_noise: float,
+                 options: dict | None = None) -> tuple[np.ndarray, Any]:
+    """The robot's initial joint noise (7,) and the episode (layout + hidden variable) drawn from ``key``.
+
+    ``sample`` is the task definition's ``sample_episode``; every random number of an episode
+    comes from this one generator, so an episode is a function of its key and options alone.
+    """
+    rng = np.random.default_rng(int(key))
+    noise = rng.normal(0.0, qpos_noise, 7)
+    return noise, sample(rng, options or {})
 
 
 def world_to_base(p: np.ndarray) -> np.ndarray:

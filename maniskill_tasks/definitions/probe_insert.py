@@ -12,6 +12,7 @@ Probing a hole again after it stopped the peg is the task's failure mode.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -83,6 +84,35 @@ def sample_episode(rng: np.random.Generator, options: dict | None = None) -> Pro
             raise ValueError(f"options['deep'] must be in 0..{N_HOLES - 1}, got {deep}")
     return ProbeInsertEpisode(float(fx), float(fy), float(px), float(py), deep)
 
+
+def hole_offsets() -> list[float]:
+    """y of every hole's centre relative to the middle hole."""
+    return [(k - (N_HOLES - 1) / 2) * HOLE_PITCH for k in range(N_HOLES)]
+
+
+def fixture_boxes() -> list[tuple[tuple, tuple, bool]]:
+    """The fixture as boxes ``(centre, half size, solid)`` in its frame (the middle hole's centre on the table).
+
+    Solid blocks at both ends, between the holes and in front of and behind each hole, and in
+    every hole the same dark floor plate 2.5 cm down (``solid=False``: visual only; the
+    shallow holes' stops are separate plugs, so the holes look the same).
+    """
+    h, top, hx = HOLE_HALF, FIXTURE_TOP, FIXTURE_HALF_X
+    ys = hole_offsets()
+    y_end = ys[-1] + h + 0.03
+    boxes = []
+    edges = [-y_end] + [y for k in ys for y in (k - h, k + h)] + [y_end]
+    for y0, y1 in zip(edges[0::2], edges[1::2]):
+        boxes.append(((0.0, (y0 + y1) / 2, top / 2), (hx, (y1 - y0) / 2, top / 2), True))
+    for y in ys:
+        for side in (-1, 1):
+            boxes.append(((side * (h + hx) / 2, y, top / 2), ((hx - h) / 2, h, top / 2), True))
+        boxes.append(((0.0, y, SHALLOW_FLOOR - 0.001), (h, h, 0.001), False))
+    return boxes
+
+
+#: half size of the plug that stops the peg in a shallow hole (it fills the hole up to its floor)
+PLUG_HALF = (HOLE_HALF - 0.0005, HOLE_HALF - 0.0005, SHALLOW_FLOOR / 2)
 
 def hole_xy(ep: ProbeInsertEpisode, k: int) -> np.ndarray:
     """World xy of hole ``k``'s centre."""
@@ -166,3 +196,55 @@ def expert_plan(ep: ProbeInsertEpisode, order: np.ndarray) -> list[Waypoint]:
         plan += [Waypoint(world_to_base([*xy, CARRY_BOTTOM + g]), e, c, speed=0.008, tol=0.008,
                           label=f"pull out of hole {k}")]
     return plan
+
+
+class ProbeInsertRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides ``peg_pose()``
+    ((7,) world pose of the peg's centre, quaternion wxyz) and ``self.episode``.
+    """
+
+    N_SEARCH = N_HOLES
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    FAILURE_NAME = "reprobed_hole"
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    episode: ProbeInsertEpisode
+
+    def peg_pose(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> ProbeInsertEpisode:
+        return sample_episode(rng, options)
+
+    def _reset_progress(self) -> None:
+        self.status = np.zeros(N_HOLES, dtype=np.int64)
+        self.reprobed = False
+
+    def _after_control_step(self) -> None:
+        self.status, reprobed = update_status(self.status, self.episode, self.peg_pose()[:3])
+        self.reprobed = self.reprobed or reprobed
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
+                "reprobed": np.array([float(self.reprobed)])}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = ProbeInsertEpisode.from_vector(vecs["episode"])
+        self.status = np.round(vecs["status"]).astype(np.int64)
+        self.reprobed = bool(vecs["reprobed"][0] > 0.5)
+
+    def visible_state(self) -> np.ndarray:
+        """Peg pose (7) and the fixture's xy (2)."""
+        ep = self.episode
+        return np.concatenate([self.peg_pose(), [ep.fixture_x, ep.fixture_y]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.episode, self.peg_pose()[:3]), "fail": bool(self.reprobed)}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"deep": self.episode.deep, "status": self.status.tolist(), "reprobed": self.reprobed}

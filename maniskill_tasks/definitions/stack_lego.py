@@ -13,6 +13,7 @@ the other block. Trying the block that already failed again is the task's failur
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -85,6 +86,22 @@ def sample_episode(rng: np.random.Generator, options: dict | None = None) -> Sta
             raise ValueError(f"options['good'] must be in 0..{N_BLOCKS - 1}, got {good}")
     return StackLegoEpisode(row_x, base_y, good)
 
+
+def block_collision_boxes(hollow: bool) -> list[tuple[tuple, tuple]]:
+    """A block's collision boxes ``(centre, half size)`` in its frame (the bottom face's centre).
+
+    The top part is solid; the bottom part is either solid or four walls around a 3 x 3 x 1.5 cm
+    cavity that fits over the stud. Both blocks look like the same plain cube.
+    """
+    h, w, hb = BLOCK_HALF, WALL, BOTTOM_H
+    boxes = [((0.0, 0.0, hb + (2 * h - hb) / 2), (h, h, (2 * h - hb) / 2))]
+    if hollow:
+        for cx, cy, hx, hy in ((h - w / 2, 0, w / 2, h), (-h + w / 2, 0, w / 2, h),
+                               (0, h - w / 2, h - w, w / 2), (0, -h + w / 2, h - w, w / 2)):
+            boxes.append(((cx, cy, hb / 2), (hx, hy, hb / 2)))
+    else:
+        boxes.append(((0.0, 0.0, hb / 2), (h, h, hb / 2)))
+    return boxes
 
 def block_spot(ep: StackLegoEpisode, k: int) -> np.ndarray:
     """World xy of block ``k``'s spot on the table."""
@@ -172,3 +189,57 @@ def expert_plan(ep: StackLegoEpisode, order: np.ndarray) -> list[Waypoint]:
             Waypoint(HOME_POS, HOME_EULER, o, tol=0.015, label="home"),
         ]
     return plan
+
+
+class StackLegoRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides
+    ``block_poses()`` ((2, 7) world poses of the blocks' bottom-face centres, quaternion wxyz),
+    ``gripper_width()`` (finger opening, metres) and ``self.episode``. The hidden variable decides
+    which block gets the hollow collision bottom, so a binding builds that geometry per episode.
+    """
+
+    N_SEARCH = N_BLOCKS
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    FAILURE_NAME = "retried_bad_block"
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    episode: StackLegoEpisode
+
+    def block_poses(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> StackLegoEpisode:
+        return sample_episode(rng, options)
+
+    def _reset_progress(self) -> None:
+        self.status = np.zeros(N_BLOCKS, dtype=np.int64)
+        self.retried = False
+
+    def _after_control_step(self) -> None:
+        self.status, retried = update_status(self.status, self.episode, self.block_poses())
+        self.retried = self.retried or retried
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
+                "retried": np.array([float(self.retried)])}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = StackLegoEpisode.from_vector(vecs["episode"])
+        self.status = np.round(vecs["status"]).astype(np.int64)
+        self.retried = bool(vecs["retried"][0] > 0.5)
+
+    def visible_state(self) -> np.ndarray:
+        """Block poses (2 x 7) and the base's xy (2)."""
+        return np.concatenate([self.block_poses().reshape(-1), base_xy(self.episode)])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.episode, self.block_poses(), self.gripper_width()),
+                "fail": bool(self.retried)}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"good": self.episode.good, "status": self.status.tolist(), "retried": self.retried}

@@ -11,6 +11,7 @@ visible); lifting a cover again after it was found empty and put back is the tas
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -73,6 +74,19 @@ def sample_episode(rng: np.random.Generator, options: dict | None = None) -> Unc
             raise ValueError(f"options['block'] must be in 0..{N_COVERS - 1}, got {block}")
     return UncoverBlocksEpisode(row_x, center_y, block)
 
+
+def cover_parts() -> list[tuple[tuple, tuple, bool]]:
+    """A cover as boxes ``(centre, half size, is_knob)`` in its frame (the rim's centre): top plate, four walls, knob."""
+    hx, hy, hz = COVER_HALF
+    w = COVER_WALL
+    return [
+        ((0.0, 0.0, 2 * hz - w / 2), (hx, hy, w / 2), False),
+        ((hx - w / 2, 0.0, hz - w / 2), (w / 2, hy, hz - w / 2), False),
+        ((-hx + w / 2, 0.0, hz - w / 2), (w / 2, hy, hz - w / 2), False),
+        ((0.0, hy - w / 2, hz - w / 2), (hx - w, w / 2, hz - w / 2), False),
+        ((0.0, -hy + w / 2, hz - w / 2), (hx - w, w / 2, hz - w / 2), False),
+        ((0.0, 0.0, KNOB_Z), KNOB_HALF, True),
+    ]
 
 def cover_xy(ep: UncoverBlocksEpisode, k: int) -> np.ndarray:
     """World xy of cover ``k``'s centre at reset."""
@@ -145,3 +159,60 @@ def expert_plan(ep: UncoverBlocksEpisode, order: np.ndarray) -> list[Waypoint]:
             Waypoint(HOME_POS, HOME_EULER, o, tol=0.015, label="home"),
         ]
     return plan
+
+
+class UncoverBlocksRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides
+    ``cover_poses()`` ((3, 7) world poses of the covers' rim centres, quaternion wxyz),
+    ``block_position()`` ((3,) world position of the block's centre) and ``self.episode``.
+    """
+
+    N_SEARCH = N_COVERS
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    FAILURE_NAME = "relifted_empty_cover"
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    episode: UncoverBlocksEpisode
+
+    def cover_poses(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def block_position(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> UncoverBlocksEpisode:
+        return sample_episode(rng, options)
+
+    def _reset_progress(self) -> None:
+        self.status = np.zeros(N_COVERS, dtype=np.int64)
+        self.relifted = False
+
+    def _after_control_step(self) -> None:
+        self.status, relifted = update_status(self.status, self.cover_poses()[:, 2])
+        self.relifted = self.relifted or relifted
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
+                "relifted": np.array([float(self.relifted)])}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = UncoverBlocksEpisode.from_vector(vecs["episode"])
+        self.status = np.round(vecs["status"]).astype(np.int64)
+        self.relifted = bool(vecs["relifted"][0] > 0.5)
+
+    def visible_state(self) -> np.ndarray:
+        """Cover poses (3 x 7), the block's position (3, zeros while covered), its visibility (1)."""
+        covers, b = self.cover_poses(), self.block_position()
+        visible = block_visible(b, covers[:, :3])
+        return np.concatenate([covers.reshape(-1), b if visible else np.zeros(3), [float(visible)]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.block_position(), self.cover_poses()[:, :3]), "fail": bool(self.relifted)}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"block": self.episode.block, "status": self.status.tolist(), "relifted": self.relifted}
