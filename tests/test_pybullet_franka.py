@@ -296,7 +296,7 @@ def option_making_last(env, task: str, seed: int) -> dict:
 def test_collect_and_exact_replay(tmp_path):
     """camp's collector and replayer work on the twin's ids, and a replay is bit-exact."""
     from camp.data import load_dataset
-    from camp.demos import collect_demonstrations, replay_episode
+    from camp.evaluation.demos import collect_demonstrations, replay_episode
 
     task = "MemoryManipBullet/ButtonLightbulb-v0"
     out = tmp_path / "demos.h5"
