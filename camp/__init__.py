@@ -5,8 +5,8 @@ The policy library of the project:
 =====================  =====================================================================
 ``camp.base``          the estimator base every policy shares (params, predict/observe,
                        save/load), :func:`load`, :class:`RolloutPolicy`
-``camp.policies``      one folder per policy (CAMP, the Diffusion Policy baseline) and the
-                       registry of method names
+``camp.policies``      one folder per policy (CAMP, the Diffusion Policy, ACT and PTP
+                       baselines) and the registry of method names
 ``camp.nn``            network parts: U-Net, diffusion head, action memory, VQ, encoders
 ``camp.data``          the trajectory format, importers, normalization, training tensors
 ``camp.evaluation``    rollouts and success rates, demonstration collection, the bench, videos
@@ -21,6 +21,7 @@ from camp import data  # noqa: E402,F401
 # The estimators import torch and diffusers (seconds), the evaluation the simulators: load them
 # on first use so that code that only reads datasets does not pay for it.
 _LAZY = {"CAMP": "camp.policies.camp.policy", "DiffusionPolicy": "camp.policies.dp.policy",
+         "PTP": "camp.policies.ptp.policy", "ACT": "camp.policies.act.policy",
          "NotFittedError": "camp.base", "RolloutPolicy": "camp.base", "load": "camp.base"}
 _SUBMODULES = ("base", "envs", "evaluation", "kinematics", "nn", "policies", "synthetic",
                "train_state", "training")

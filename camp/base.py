@@ -14,8 +14,8 @@ What a policy adds to :class:`BasePolicy`:
 
 * ``_presets`` (its ``smoke`` / ``cpu`` / ``paper`` tables) and ``_configure(cfg)``: the resolved
   configuration's class defaults and validation;
-* ``_network(cfg, spec)``: its torch module; ``_train(net, data, cfg, logger, state)``: its
-  training stages;
+* ``_network_class``: its torch module (built from ``cfg, spec``); ``_trainer`` (a
+  :class:`camp.training.Trainer`) and ``_train(trainer)``: its training stages;
 * ``initial_state(n)`` and ``_advance(obs, state, episode_start, deterministic, executed)``: one
   env step of :meth:`BasePolicy.predict` (``executed`` None) or :meth:`BasePolicy.observe`.
 
@@ -49,7 +49,7 @@ import torch
 from camp.data.flat import build_flat_data, dataset_spec, fit_normalizer
 from camp.data.normalize import Normalizer
 from camp.train_state import TrainState, fingerprint
-from camp.training import MetricLogger
+from camp.training import MetricLogger, Trainer
 
 FORMAT_NAME = "camp-policy"
 FORMAT_VERSION = 2
@@ -133,6 +133,9 @@ class BasePolicy:
     _transient = ()
     # state entries an episode start keeps (the caller's noise key)
     _kept_on_reset = ()
+    # the class of the policy's network (built from ``cfg, spec``) and of its trainer
+    _network_class = None
+    _trainer = Trainer
 
     # --- scikit-learn protocol ------------------------------------------------------------------
     @classmethod
@@ -204,7 +207,8 @@ class BasePolicy:
         return dataset_spec(episodes, cfg["obs_keys"])
 
     def _network(self, cfg: dict[str, Any], spec: dict[str, Any]) -> torch.nn.Module:
-        raise NotImplementedError
+        """A fresh network for the configuration and the data spec."""
+        return self._network_class(cfg, spec)
 
     def _build_network(self, cfg: dict, spec: dict, device: torch.device) -> torch.nn.Module:
         with torch.random.fork_rng(devices=[]):
@@ -212,10 +216,9 @@ class BasePolicy:
             net = self._network(cfg, spec)
         return net.to(device)
 
-    def _train(self, net: torch.nn.Module, data: Any, cfg: dict[str, Any],
-               logger: MetricLogger, state: TrainState | None
-               ) -> tuple[dict[str, torch.Tensor], dict[str, float], int]:
-        """Run the training stages; leave the inference weights in ``net``.
+    def _train(self, trainer: Trainer) -> tuple[dict[str, torch.Tensor], dict[str, float], int]:
+        """Run the training stages with ``trainer`` (an instance of the class's ``_trainer``);
+        leave the inference weights in ``trainer.net``.
 
         Returns
         -------
@@ -231,6 +234,23 @@ class BasePolicy:
     def _record(self, cfg: dict, spec: dict) -> dict[str, Any]:
         return {"class": type(self).__name__, "method": self._method,
                 "params": self.get_params(), "config": cfg, "spec": spec}
+
+    def _prepare(self, dataset: Any) -> tuple[dict, dict, Normalizer, torch.nn.Module, Any]:
+        """What a fit starts from: the resolved configuration, the data spec, the normalizer,
+        the freshly initialised network and the flat data (:mod:`camp.data.flat`)."""
+        cfg = self._resolved_config()
+        device = resolve_device(self.device)
+        ds = self._load_dataset(dataset)
+        spec = self._data_spec(ds, cfg)
+        episodes = [ep for ep in ds.episodes if len(ep.actions) > 0]
+        normalizer = fit_normalizer(episodes, spec["lowdim_keys"])
+        spec["target_dims"] = [int(d) for d in normalizer.varying("action").tolist() or [0]]
+        spec["env_id"] = getattr(ds, "env_id", None)
+        spec["env_kwargs"] = jsonable(getattr(ds, "env_kwargs", {}) or {})
+        net = self._build_network(cfg, spec, device)
+        data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
+                               normalizer, cfg["horizon"], cfg["n_obs_steps"], net, device)
+        return cfg, spec, normalizer, net, data
 
     def fit(self, dataset: Any, run_dir: str | Path | None = None,
             save_every_minutes: float = 5.0) -> "BasePolicy":
@@ -254,19 +274,8 @@ class BasePolicy:
         -------
         self
         """
-        cfg = self._resolved_config()
+        cfg, spec, normalizer, net, data = self._prepare(dataset)
         device = resolve_device(self.device)
-        ds = self._load_dataset(dataset)
-        spec = self._data_spec(ds, cfg)
-        episodes = [ep for ep in ds.episodes if len(ep.actions) > 0]
-        normalizer = fit_normalizer(episodes, spec["lowdim_keys"])
-        spec["target_dims"] = [int(d) for d in normalizer.varying("action").tolist() or [0]]
-        spec["env_id"] = getattr(ds, "env_id", None)
-        spec["env_kwargs"] = jsonable(getattr(ds, "env_kwargs", {}) or {})
-
-        net = self._build_network(cfg, spec, device)
-        data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
-                               normalizer, cfg["horizon"], cfg["n_obs_steps"], net, device)
         rdir = Path(run_dir) if run_dir is not None else None
         state = None
         if rdir is not None:  # before anything is written there: a refused state loses nothing
@@ -281,7 +290,9 @@ class BasePolicy:
                                                          indent=2))
         with state if state is not None else contextlib.nullcontext(), \
                 contextlib.closing(logger):
-            raw_state, summary, steps = self._train(net, data, cfg, logger, state)
+            trainer = self._trainer(net, data, cfg, int(self.seed), logger, bool(self.verbose),
+                                    state)
+            raw_state, summary, steps = self._train(trainer)
             logger.log("summary", steps, {f"summary/{k}": v for k, v in summary.items()})
         net.eval()
         self.model_ = net

@@ -1,4 +1,5 @@
-"""What every policy's training shares: run folders, metric logging, the optimizer, the schedule.
+"""What every policy's training shares: run folders, metric logging, the optimizer, the schedule,
+and the :class:`Trainer` base (random streams, saved state).
 
 The method-specific stages live with each policy (:mod:`camp.policies.dp.training` trains a
 diffusion head, :mod:`camp.policies.camp.training` adds CAMP's memory pretraining); resumable
@@ -13,7 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
+
+from camp.train_state import TrainState
 
 
 def run_name(task: str | None, method: str, seed: int) -> str:
@@ -99,3 +103,81 @@ def adamw(params: Any, lr: float, weight_decay: float) -> torch.optim.AdamW:
         return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True)
     except (RuntimeError, TypeError, ValueError):
         return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, foreach=True)
+
+
+class Trainer:
+    """What every policy's trainer holds: the network, the flat data, the random streams, the
+    log, and the saved state it resumes from.
+
+    Parameters
+    ----------
+    net, data, cfg
+        The network, the flat dataset (:class:`camp.data.flat.FlatData`) and the resolved
+        hyperparameters.
+    seed
+        Seeds the data order (numpy Generator) and the training noise (torch Generator).
+    logger
+        Where metrics go.
+    verbose
+        Progress bars when true.
+    state
+        Saves the trainer's state now and then, and holds a loaded one to resume from
+        (:mod:`camp.train_state`); None trains without saving.
+    """
+
+    def __init__(self, net: torch.nn.Module, data: Any, cfg: dict[str, Any], seed: int,
+                 logger: MetricLogger, verbose: bool, state: TrainState | None = None) -> None:
+        self.net, self.data, self.cfg = net, data, cfg
+        self.rng = np.random.default_rng(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.logger, self.verbose = logger, verbose
+        self.summary: dict[str, Any] = {}
+        self.state = state
+
+    def _random_steps(self) -> torch.Tensor:
+        """``batch_size`` flat step indices drawn uniformly from the dataset."""
+        return torch.as_tensor(self.rng.integers(0, self.data.n_steps, int(self.cfg["batch_size"])),
+                               device=self.data.actions.device)
+
+    def _log_if_due(self, stage: str, step: int, steps: int, mean: RunningMean, sched: Any,
+                    bar: Any, show: tuple[str, str], first: dict[str, float] | None = None,
+                    extra: Any = None) -> None:
+        """After step ``step`` (0-based): every ``log_every`` steps and at the last, log the
+        running means, the learning rate (``{prefix}/lr``, the prefix of ``show``'s metric) and
+        ``first``; ``extra(metrics)`` may add to them. ``show`` = (label, metric) for the bar."""
+        if (step + 1) % self.cfg["log_every"] != 0 and step + 1 != steps:
+            return
+        m = mean.pop()
+        label, key = show
+        m[key.split("/")[0] + "/lr"] = sched.get_last_lr()[0]
+        if extra is not None:
+            extra(m)
+        self.logger.log(stage, step + 1, {**(first or {}), **m})
+        bar.set_postfix({label: f"{m[key]:.4f}"})
+
+    # --- saved state ---------------------------------------------------------------------------
+    def _save_if_due(self, stage: str, step: int, opt: torch.optim.Optimizer, sched: Any,
+                     mean: RunningMean, force: bool = False, **extra: Any) -> None:
+        if self.state is None or not (force or self.state.due()):
+            return
+        self.state.save(stage, step, {
+            "net": self.net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
+            "mean": mean.state(), "rng": self.rng.bit_generator.state,
+            "gen": self.gen.get_state(), "summary": dict(self.summary),
+            "history": list(self.logger.history), **extra})
+
+    def _restore(self, saved: dict[str, Any], opt: torch.optim.Optimizer, sched: Any,
+                 mean: RunningMean) -> int:
+        """Load a saved state into the trainer; returns the step to go on from."""
+        self.net.load_state_dict(saved["net"])
+        opt.load_state_dict(saved["opt"])
+        sched.load_state_dict(saved["sched"])
+        mean.load(saved["mean"])
+        self.rng.bit_generator.state = saved["rng"]
+        self.gen.set_state(saved["gen"])
+        self.summary = dict(saved["summary"])
+        self.logger.reset(saved["history"])
+        if self.verbose:
+            print(f"[camp] resuming {saved['stage']} at step {saved['step']} from "
+                  f"{self.state.path}")
+        return int(saved["step"])

@@ -13,8 +13,8 @@ from cli import RESUME_HINT
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder.")
 @click.option("--task", "tasks", multiple=True, help="Only these tasks (repeatable).")
 @click.option("--method", "methods", multiple=True,
-              help="Methods (repeatable): camp, dp, camp-raw, camp-dft, camp-novq, camp-joint, "
-                   "camp-freeze, camp-finetune. Default: camp and dp.")
+              help="Methods (repeatable): camp, dp, dp-history, ptp, act, camp-raw, camp-dft, "
+                   "camp-novq, camp-joint, camp-freeze, camp-finetune. Default: camp and dp.")
 @click.option("--demos", "n_demos", type=click.IntRange(min=1), default=None,
               help="Demonstrations per task (default: the preset's).")
 @click.option("--train-seed", "train_seeds", type=int, multiple=True,
@@ -26,7 +26,8 @@ from cli import RESUME_HINT
               help="Observation mode of demos and evaluation (default: the preset's).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override an estimator hyperparameter (JSON value), e.g. --set "
-                   "finetune_steps=8000. Use a fresh --out for each setting.")
+                   "finetune_steps=8000; each method takes the ones it has. Use a fresh --out "
+                   "for each setting.")
 @click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="Collect DART-style demonstrations with this much noise on the executed "
                    "actions (a fraction of the action range; see camp-cli collect).")

@@ -1,4 +1,4 @@
-"""``camp-cli train``: fit CAMP, the DP baseline or an ablation on a demonstration file."""
+"""``camp-cli train``: fit CAMP, a baseline or an ablation on a demonstration file."""
 
 from __future__ import annotations
 
@@ -30,8 +30,8 @@ def _parse_overrides(pairs: tuple[str, ...]) -> dict:
 @click.option("--demos", "demos", required=True, type=click.Path(exists=True, dir_okay=True),
               help="Demonstrations (.h5 with its .json, or a Diffusion Policy .zarr).")
 @click.option("--method", default="camp", show_default=True,
-              help="camp, dp, or an ablation: camp-raw, camp-dft, camp-novq, camp-joint, "
-                   "camp-freeze, camp-finetune.")
+              help="camp; a baseline: dp, dp-history, ptp, act; or an ablation: camp-raw, "
+                   "camp-dft, camp-novq, camp-joint, camp-freeze, camp-finetune.")
 @click.option("--preset", default="cpu", show_default=True,
               type=click.Choice(["smoke", "cpu", "paper"]), help="Hyperparameter preset.")
 @click.option("--out", type=click.Path(file_okay=False),

@@ -20,7 +20,7 @@ import numpy as np
 
 from camp.data import json_path_for, load_dataset
 from camp.evaluation.rollouts import wilson_interval
-from camp.policies import make_policy
+from camp.policies import check_methods, make_policy, method_params
 
 SUITES: dict[str, list[str]] = {
     "memory-t": ["MemoryT/PushT-v0", "MemoryT/MultiGoals-v0", "MemoryT/SwapDirect-v0",
@@ -110,6 +110,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
         raise ValueError(f"unknown suite {cfg.suite!r}; choose from {sorted(SUITES)}")
     if cfg.preset not in BENCH_PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; choose from {sorted(BENCH_PRESETS)}")
+    check_methods(cfg.methods, cfg.overrides)
     p = BENCH_PRESETS[cfg.preset]
     tasks = cfg.tasks or SUITES[cfg.suite]
     n_demos = cfg.n_demos or p.n_demos
@@ -141,7 +142,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                 else:
                     _log(f"{name}: training ({cfg.preset})")
                     est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
-                                      **cfg.overrides)
+                                      **method_params(method, cfg.overrides))
                     est.fit(str(demos), run_dir=str(out / "runs" / name))
                     est.save(str(model_dir))
                 eval_path = out / "evals" / f"{name}.json"

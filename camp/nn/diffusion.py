@@ -53,14 +53,22 @@ class DiffusionHead(nn.Module):
         self.num_train_timesteps = num_train_timesteps
 
     def loss(self, actions: torch.Tensor, cond: torch.Tensor | None,
-             generator: torch.Generator | None = None) -> torch.Tensor:
-        """Score-matching loss ``E ||eps(a^k, c, k) - eps||^2`` for a batch of chunks ``(B, H, A)``."""
+             generator: torch.Generator | None = None, weights: torch.Tensor | None = None
+             ) -> torch.Tensor:
+        """Score-matching loss ``E ||eps(a^k, c, k) - eps||^2`` for a batch of chunks ``(B, H, A)``.
+
+        ``weights`` ``(H,)`` weighs the chunk's slots (a weighted mean; PTP weighs its past
+        slots against the future ones); None is the plain mean.
+        """
         b = actions.shape[0]
         noise = torch.randn(actions.shape, generator=generator).to(actions.device)
         k = torch.randint(0, self.num_train_timesteps, (b,), generator=generator).to(actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, k)
         pred = self.unet(noisy, k, cond)
-        return ((pred - noise) ** 2).mean()
+        if weights is None:
+            return ((pred - noise) ** 2).mean()
+        w = weights.to(pred)[None, :, None]
+        return ((pred - noise) ** 2 * w).sum() / (w.sum() * b * pred.shape[-1])
 
     @torch.no_grad()
     def sample(self, cond: torch.Tensor | None, noise: torch.Tensor,

@@ -78,10 +78,12 @@ class ResNet18Encoder(nn.Module):
         Spatial-softmax keypoints.
     crop
         Fraction of the image side kept by the crop (1.0 = no crop).
+    keypoints
+        False builds the trunk only, for :meth:`feature_map` (ACT's image tokens).
     """
 
     def __init__(self, in_channels: int = 3, feature_dim: int = 64, width: int = 64,
-                 num_keypoints: int = 32, crop: float = 1.0) -> None:
+                 num_keypoints: int = 32, crop: float = 1.0, keypoints: bool = True) -> None:
         super().__init__()
         self.crop = float(crop)
         w = width
@@ -93,8 +95,11 @@ class ResNet18Encoder(nn.Module):
             stages += [_BasicBlock(cin, cout, stride), _BasicBlock(cout, cout, 1)]
             cin = cout
         self.stages = nn.Sequential(*stages)
-        self.pool = SpatialSoftmax(cin, num_keypoints)
-        self.out = nn.Linear(2 * num_keypoints, feature_dim)
+        self.out_channels = cin
+        self.pool = self.out = None
+        if keypoints:
+            self.pool = SpatialSoftmax(cin, num_keypoints)
+            self.out = nn.Linear(2 * num_keypoints, feature_dim)
         self.feature_dim = feature_dim
 
     def _crop(self, x: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
@@ -116,12 +121,18 @@ class ResNet18Encoder(nn.Module):
         oy, ox = (h - ch) // 2, (w - cw) // 2
         return x[..., oy:oy + ch, ox:ox + cw]
 
+    def feature_map(self, images: torch.Tensor, generator: torch.Generator | None = None
+                    ) -> torch.Tensor:
+        """``(B, C, H, W)`` uint8 (or float in ``[0, 255]``) -> the trunk's last feature map
+        ``(B, out_channels, H / 32, W / 32)``."""
+        x = images.float() * (2.0 / 255.0) - 1.0
+        x = self._crop(x, generator)
+        return self.stages(self.stem(x))
+
     def forward(self, images: torch.Tensor, generator: torch.Generator | None = None
                 ) -> torch.Tensor:
         """``(B, C, H, W)`` uint8 (or float in ``[0, 255]``) -> ``(B, feature_dim)``."""
-        x = images.float() * (2.0 / 255.0) - 1.0
-        x = self._crop(x, generator)
-        return self.out(self.pool(self.stages(self.stem(x))))
+        return self.out(self.pool(self.feature_map(images, generator)))
 
 
 class LowDimEncoder(nn.Module):

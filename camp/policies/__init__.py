@@ -4,7 +4,14 @@
 ``dp/``        Diffusion Policy: encoders, diffusion head, head training, and the
                estimator machinery every diffusion-head policy shares
 ``camp/``      CAMP: Diffusion Policy's head conditioned on a pretrained action memory
+``act/``       ACT: a CVAE transformer encoder-decoder predicting an action chunk from
+               the current observation (the paper's other baseline)
+``ptp/``       Past-Token Prediction: Diffusion Policy over the last k observations,
+               denoising the past actions of that window too
 ============== =======================================================================
+
+``dp-history`` is Diffusion Policy with the same k observations as PTP (no past actions):
+the closest baseline to "just give the policy its history".
 
 Every policy derives from :class:`camp.base.BasePolicy`. :data:`POLICY_CLASSES` maps the class
 name a checkpoint records to the module that defines it (:func:`camp.base.load` uses it);
@@ -18,17 +25,24 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from camp.policies.ptp.configuration import HISTORY_STEPS
+
 #: class name (as recorded in checkpoints) -> module defining it (imported on first use: torch
 #: and diffusers take seconds to import)
 POLICY_CLASSES: dict[str, str] = {
     "CAMP": "camp.policies.camp.policy",
     "DiffusionPolicy": "camp.policies.dp.policy",
+    "PTP": "camp.policies.ptp.policy",
+    "ACT": "camp.policies.act.policy",
 }
 
 #: method name -> (class name, the hyperparameters that define the variant)
 METHODS: dict[str, tuple[str, dict[str, Any]]] = {
     "camp": ("CAMP", {}),
     "dp": ("DiffusionPolicy", {}),
+    "dp-history": ("DiffusionPolicy", {"n_obs_steps": HISTORY_STEPS}),
+    "ptp": ("PTP", {}),
+    "act": ("ACT", {}),
     "camp-raw": ("CAMP", {"recon_target": "raw"}),
     "camp-dft": ("CAMP", {"recon_target": "dft"}),
     "camp-novq": ("CAMP", {"vq": False}),
@@ -57,3 +71,21 @@ def make_policy(method: str, **params: Any) -> Any:
     """The unfitted estimator of a method name, with ``params`` on top of the variant's."""
     cls = method_class(method)
     return cls(**{**METHODS[method][1], **params})
+
+
+def method_params(method: str, overrides: dict[str, Any]) -> dict[str, Any]:
+    """The overrides that ``method``'s class takes (one ``--set`` for a comparison of methods
+    whose parameters differ: ACT has no diffusion steps, DP ignores CAMP's memory settings)."""
+    names = set(method_class(method)._param_names())
+    return {k: v for k, v in overrides.items() if k in names}
+
+
+def check_methods(methods: list[str], overrides: dict[str, Any]) -> None:
+    """Raise ``ValueError`` for an unknown method or an override that no method takes."""
+    taken: set[str] = set()
+    for method in methods:
+        taken |= set(method_class(method)._param_names())
+    unused = sorted(set(overrides) - taken)
+    if unused:
+        raise ValueError(f"no method of {methods} takes {unused}; check the names against "
+                         f"each method's parameters (e.g. camp.CAMP().get_params())")

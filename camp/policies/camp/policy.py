@@ -19,14 +19,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from camp.data.flat import FlatData
 from camp.policies.camp.configuration import PRESETS, MemoryParams, validate
 from camp.policies.camp.modeling import CAMPNetwork
 from camp.policies.camp.training import MemoryTrainer
 from camp.policies.dp.configuration import head_steps
 from camp.policies.dp.policy import DiffusionEstimator
-from camp.train_state import TrainState
-from camp.training import MetricLogger
 
 
 def default_memory_image_keys(image_keys: list[str]) -> list[str]:
@@ -79,6 +76,8 @@ class CAMP(MemoryParams, DiffusionEstimator):
     _presets = PRESETS
     _special = DiffusionEstimator._special + ("use_memory",)
     _default_n_obs_steps = 1
+    _trainer = MemoryTrainer
+    _network_class = CAMPNetwork
 
     def _configure(self, cfg: dict[str, Any]) -> None:
         cfg["use_memory"] = True if self.use_memory is None else bool(self.use_memory)
@@ -99,13 +98,9 @@ class CAMP(MemoryParams, DiffusionEstimator):
         spec["window"] = int(cfg["memory_window"] or spec["max_episode_length"])
         return spec
 
-    def _network(self, cfg: dict[str, Any], spec: dict[str, Any]) -> CAMPNetwork:
-        return CAMPNetwork(cfg, spec)
-
-    def _train(self, net: CAMPNetwork, data: FlatData, cfg: dict[str, Any],
-               logger: MetricLogger, state: TrainState | None
+    def _train(self, trainer: MemoryTrainer
                ) -> tuple[dict[str, torch.Tensor], dict[str, float], int]:
-        trainer = MemoryTrainer(net, data, cfg, int(self.seed), logger, bool(self.verbose), state)
+        net, cfg = trainer.net, trainer.cfg
         steps = head_steps(cfg)
         if net.memory is None:
             ema = trainer.train_head(steps, 0, 1.0, "dp")

@@ -144,11 +144,7 @@ class MemoryTrainer(HeadTrainer):
             sched.step()
             mean.add(**{"pretrain/loss_rec": rec.item(), "pretrain/loss_cons": cons.item(),
                         "pretrain/loss": loss.item()})
-            if (step + 1) % cfg["log_every"] == 0 or step + 1 == steps:
-                m = mean.pop()
-                m["pretrain/lr"] = sched.get_last_lr()[0]
-                self.logger.log("pretrain", step + 1, m)
-                bar.set_postfix(rec=f"{m['pretrain/loss_rec']:.4f}")
+            self._log_if_due("pretrain", step, steps, mean, sched, bar, ("rec", "pretrain/loss_rec"))
             self._save_if_due("pretrain", step + 1, opt, sched, mean)
         self.summary["pretrain_final_loss_rec"] = self.dataset_rec_loss()
         self.logger.log("pretrain", steps, {"pretrain/dataset_loss_rec":
@@ -211,7 +207,7 @@ class MemoryTrainer(HeadTrainer):
             rows, cols = valid[pick, 0], valid[pick, 1]
             pos, h = sidx[rows, cols], hs[rows, cols]
         code, vq_loss, idx = net.memory_code(h)
-        return HeadBatch(pos, frozen, code, vq_loss, {"codes": idx})
+        return HeadBatch(pos, frozen, code, vq_loss, aux={"codes": idx})
 
     def _record(self, batch: HeadBatch) -> dict[str, float]:
         if batch.loss is None or self.net.vq is None:

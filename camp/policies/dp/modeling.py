@@ -55,7 +55,7 @@ class DiffusionNetwork(nn.Module):
             self.lowdim.feature_dim
         self.memory = None
         cond_dim = self.n_obs_steps * self.obs_feature_dim + self._build_context(cfg, spec)
-        self.head = DiffusionHead(int(spec["action_dim"]), cfg["horizon"], cond_dim,
+        self.head = DiffusionHead(int(spec["action_dim"]), self._chunk_length(cfg), cond_dim,
                                   cfg["down_dims"], cfg["step_embed_dim"], cfg["kernel_size"],
                                   cfg["n_groups"], cfg["num_train_timesteps"],
                                   cfg["num_inference_steps"])
@@ -64,6 +64,10 @@ class DiffusionNetwork(nn.Module):
         """Build the parts between the encoders and the head; returns the size of what they
         add to the head's condition (nothing here)."""
         return 0
+
+    def _chunk_length(self, cfg: dict[str, Any]) -> int:
+        """Actions the head denoises at once: the ``horizon`` future ones (PTP adds the past)."""
+        return int(cfg["horizon"])
 
     # --- parameter groups (for freezing and learning rates) ---------------------------------
     def encoder_parameters(self) -> list[nn.Parameter]:

@@ -34,17 +34,18 @@ import numpy as np
 import torch
 
 from camp.base import BasePolicy
-from camp.data.flat import FlatData
 from camp.policies.camp.configuration import MEMORY_PARAMS, MemoryParams
 from camp.policies.dp.configuration import PRESETS, head_steps, validate
 from camp.policies.dp.modeling import DiffusionNetwork
 from camp.policies.dp.training import HeadTrainer
-from camp.train_state import TrainState
-from camp.training import MetricLogger
 
 
-def _seed_for(seed: int, t: int, key: int = 0) -> int:
-    entropy = [int(seed) & 0xFFFFFFFF, int(t)] + ([int(key) & 0xFFFFFFFF] if key else [])
+def _seed_for(seed: int, t: int, key: int = 0, sample: int = 0) -> int:
+    entropy = [int(seed) & 0xFFFFFFFF, int(t)]
+    if key or sample:
+        entropy.append(int(key) & 0xFFFFFFFF)
+    if sample:
+        entropy.append(int(sample))
     return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] % (2 ** 63 - 1))
 
 
@@ -106,6 +107,8 @@ class DiffusionEstimator(BasePolicy):
     _transient = ("_noise_gen", "_fast_head")
     _kept_on_reset = ("noise_key",)
     _default_n_obs_steps = 1
+    _trainer = HeadTrainer
+    _network_class = DiffusionNetwork
 
     # --- configuration and training ------------------------------------------------------------
     def _configure(self, cfg: dict[str, Any]) -> None:
@@ -114,9 +117,6 @@ class DiffusionEstimator(BasePolicy):
         cfg["down_dims"] = [int(d) for d in cfg["down_dims"]]
         validate(cfg)
 
-    def _network(self, cfg: dict[str, Any], spec: dict[str, Any]) -> DiffusionNetwork:
-        return DiffusionNetwork(cfg, spec)
-
     @staticmethod
     def _ema_weights(net: DiffusionNetwork, ema: Any) -> dict[str, torch.Tensor]:
         """Put the EMA (inference) weights into ``net``; returns the training weights."""
@@ -124,13 +124,11 @@ class DiffusionEstimator(BasePolicy):
         ema.copy_to(net.parameters())
         return raw_state
 
-    def _train(self, net: DiffusionNetwork, data: FlatData, cfg: dict[str, Any],
-               logger: MetricLogger, state: TrainState | None
+    def _train(self, trainer: HeadTrainer
                ) -> tuple[dict[str, torch.Tensor], dict[str, float], int]:
-        trainer = HeadTrainer(net, data, cfg, int(self.seed), logger, bool(self.verbose), state)
-        steps = head_steps(cfg)
-        ema = trainer.train_head(steps, 0, 1.0, "dp")
-        return self._ema_weights(net, ema), dict(trainer.summary), steps
+        steps = head_steps(trainer.cfg)
+        ema = trainer.train_head(steps, 0, 1.0, self._method)
+        return self._ema_weights(trainer.net, ema), dict(trainer.summary), steps
 
     # --- inference -------------------------------------------------------------------------------
     def _init_inference(self) -> None:
@@ -163,15 +161,23 @@ class DiffusionEstimator(BasePolicy):
         return state
 
     def _noise(self, rows: np.ndarray, t: np.ndarray, keys: np.ndarray,
-               deterministic: bool) -> torch.Tensor:
-        shape = (self.config_["horizon"], self.spec_["action_dim"])
+               deterministic: bool, sample: int = 0) -> torch.Tensor:
+        """Initial noise of the chunks of ``rows``; ``sample`` > 0 draws another candidate of
+        the same step (PTP's verification)."""
+        shape = (self.model_.head.horizon, self.spec_["action_dim"])
         if deterministic:
             out = [torch.randn(shape, generator=torch.Generator().manual_seed(
-                _seed_for(self.seed, int(t[r]), int(keys[r])))) for r in rows]
+                _seed_for(self.seed, int(t[r]), int(keys[r]), sample))) for r in rows]
             noise = torch.stack(out)
         else:
             noise = torch.randn((len(rows),) + shape, generator=self._noise_gen)
         return noise.to(self.device_)
+
+    def _sample_chunk(self, rows: np.ndarray, cond: torch.Tensor, state: dict[str, np.ndarray],
+                      deterministic: bool) -> torch.Tensor:
+        """The normalized future actions ``(R, horizon, A)`` planned for ``rows`` by DDIM."""
+        noise = self._noise(rows, state["t"], state["noise_key"], deterministic)
+        return self.model_.head.sample(cond, noise, self._head_forward())
 
     def _context(self, enc: dict[str, torch.Tensor], state: dict[str, np.ndarray],
                  t: np.ndarray) -> torch.Tensor | None:
@@ -214,8 +220,7 @@ class DiffusionEstimator(BasePolicy):
             if len(need):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if context is None else context[rows])
-                noise = self._noise(need, t, state["noise_key"], deterministic)
-                chunk = net.head.sample(cond, noise, self._head_forward())
+                chunk = self._sample_chunk(need, cond, state, deterministic)
                 raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
                 state["queue_len"][need] = cfg["n_action_steps"]

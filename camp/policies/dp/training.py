@@ -12,8 +12,9 @@ from :attr:`HeadTrainer.feat_cache` when a subclass filled it.
 
 A subclass (:class:`camp.policies.camp.training.MemoryTrainer`) changes a step through
 :meth:`HeadTrainer._batch` (which samples, and the context and extra loss) and adds stages of
-its own; anything a later step depends on must be in the saved state (:meth:`_save_if_due`,
-:meth:`_restore` and the ``_extra_state`` / ``_restore_extra`` hooks).
+its own; anything a later step depends on must be in the saved state
+(:meth:`camp.training.Trainer._save_if_due` and ``_restore``, and the ``_extra_state`` /
+``_restore_extra`` hooks).
 """
 
 from __future__ import annotations
@@ -21,14 +22,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
-import numpy as np
 import torch
 from tqdm.auto import tqdm
 
 from camp.data.flat import FlatData
 from camp.policies.dp.modeling import DiffusionNetwork
 from camp.train_state import TrainState
-from camp.training import MetricLogger, RunningMean, adamw, cosine_schedule
+from camp.training import MetricLogger, RunningMean, Trainer, adamw, cosine_schedule
 
 
 @dataclass
@@ -45,6 +45,9 @@ class HeadBatch:
         What the head's condition gets besides the observations (CAMP's memory code), or None.
     loss
         A loss added to the action loss (CAMP's VQ loss), or None.
+    targets, weights
+        The chunks the head learns to denoise ``(B, L, A)`` and the weights of their slots
+        ``(L,)`` (PTP's past and future actions); None: the future chunks at ``pos``, unweighted.
     aux
         Whatever the subclass wants back in :meth:`HeadTrainer._record`.
     """
@@ -53,63 +56,19 @@ class HeadBatch:
     frozen: bool = False
     context: torch.Tensor | None = None
     loss: torch.Tensor | None = None
+    targets: torch.Tensor | None = None
+    weights: torch.Tensor | None = None
     aux: dict[str, Any] = field(default_factory=dict)
 
 
-class HeadTrainer:
-    """Runs the head training of one fit on a :class:`DiffusionNetwork`.
-
-    Parameters
-    ----------
-    net, data, cfg
-        The network, the flat dataset and the resolved hyperparameters.
-    seed
-        Seeds the data order (numpy Generator) and the training noise (torch Generator).
-    logger
-        Where metrics go.
-    verbose
-        Progress bars when true.
-    state
-        Saves the trainer's state now and then, and holds a loaded one to resume from
-        (:mod:`camp.train_state`); None trains without saving.
-    """
+class HeadTrainer(Trainer):
+    """Runs the head training of one fit on a :class:`DiffusionNetwork` (parameters as
+    :class:`camp.training.Trainer`)."""
 
     def __init__(self, net: DiffusionNetwork, data: FlatData, cfg: dict[str, Any], seed: int,
                  logger: MetricLogger, verbose: bool, state: TrainState | None = None) -> None:
-        self.net, self.data, self.cfg = net, data, cfg
-        self.rng = np.random.default_rng(seed)
-        self.gen = torch.Generator().manual_seed(seed)
-        self.logger, self.verbose = logger, verbose
-        self.summary: dict[str, Any] = {}
-        self.state = state
+        super().__init__(net, data, cfg, seed, logger, verbose, state)
         self.feat_cache: torch.Tensor | None = None
-
-    # --- saved state ---------------------------------------------------------------------------
-    def _save_if_due(self, stage: str, step: int, opt: torch.optim.Optimizer, sched: Any,
-                     mean: RunningMean, force: bool = False, **extra: Any) -> None:
-        if self.state is None or not (force or self.state.due()):
-            return
-        self.state.save(stage, step, {
-            "net": self.net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
-            "mean": mean.state(), "rng": self.rng.bit_generator.state,
-            "gen": self.gen.get_state(), "summary": dict(self.summary),
-            "history": list(self.logger.history), **extra})
-
-    def _restore(self, saved: dict[str, Any], opt: torch.optim.Optimizer, sched: Any,
-                 mean: RunningMean) -> int:
-        """Load a saved state into the trainer; returns the step to go on from."""
-        self.net.load_state_dict(saved["net"])
-        opt.load_state_dict(saved["opt"])
-        sched.load_state_dict(saved["sched"])
-        mean.load(saved["mean"])
-        self.rng.bit_generator.state = saved["rng"]
-        self.gen.set_state(saved["gen"])
-        self.summary = dict(saved["summary"])
-        self.logger.reset(saved["history"])
-        if self.verbose:
-            print(f"[camp] resuming {saved['stage']} at step {saved['step']} from "
-                  f"{self.state.path}")
-        return int(saved["step"])
 
     def _extra_state(self) -> dict[str, Any]:
         """What a subclass adds to the saved state of the head stage."""
@@ -122,11 +81,6 @@ class HeadTrainer:
     def _encode(self, pos: torch.Tensor, keys: Sequence[str]) -> dict[str, torch.Tensor]:
         d = self.data
         return self.net.encode(d.lowdim[pos], {k: d.images[k][pos] for k in keys}, self.gen)
-
-    def _random_steps(self) -> torch.Tensor:
-        """``batch_size`` flat step indices drawn uniformly from the dataset."""
-        return torch.as_tensor(self.rng.integers(0, self.data.n_steps, int(self.cfg["batch_size"])),
-                               device=self.data.actions.device)
 
     def _param_groups(self, memory_lr_scale: float) -> list[dict[str, Any]]:
         """The optimizer's parameter groups: the head's and the encoders'."""
@@ -216,7 +170,8 @@ class HeadTrainer:
         for step in bar:
             batch = self._batch(step, frozen_steps)
             cond = net.condition(self._history_features(batch.pos, batch.frozen), batch.context)
-            loss_dp = net.head.loss(data.chunks[batch.pos], cond, self.gen)
+            targets = data.chunks[batch.pos] if batch.targets is None else batch.targets
+            loss_dp = net.head.loss(targets, cond, self.gen, batch.weights)
             loss = loss_dp if batch.loss is None else loss_dp + batch.loss
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -224,12 +179,8 @@ class HeadTrainer:
             sched.step()
             ema.step(net.parameters())
             mean.add(**{"train/loss_dp": loss_dp.item(), **self._record(batch)})
-            if (step + 1) % cfg["log_every"] == 0 or step + 1 == steps:
-                m = mean.pop()
-                m["train/lr"] = sched.get_last_lr()[0]
-                self._log_extra(m)
-                self.logger.log("train", step + 1, {"train/frozen": float(batch.frozen), **m})
-                bar.set_postfix(dp=f"{m['train/loss_dp']:.4f}")
+            self._log_if_due("train", step, steps, mean, sched, bar, ("dp", "train/loss_dp"),
+                             {"train/frozen": float(batch.frozen)}, self._log_extra)
             self._save_if_due("head", step + 1, opt, sched, mean, ema=ema.state_dict(),
                               **self._extra_state())
         return ema
