@@ -34,6 +34,8 @@ def test_every_policy_is_its_own_class_on_the_base():
         assert all(getattr(est, k) == v for k, v in params.items())
     with pytest.raises(ValueError, match="unknown method"):
         make_policy("act2")
+    with pytest.raises(ValueError, match=r"act \(ACT\) has no parameters \['finetune_steps'\]"):
+        make_policy("act", finetune_steps=5)
     with pytest.raises(ValueError, match="unknown estimator class"):
         policy_class("Nope")
 

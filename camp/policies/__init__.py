@@ -70,6 +70,10 @@ def method_class(method: str) -> type:
 def make_policy(method: str, **params: Any) -> Any:
     """The unfitted estimator of a method name, with ``params`` on top of the variant's."""
     cls = method_class(method)
+    unknown = sorted(set(params) - set(cls._param_names()))
+    if unknown:
+        raise ValueError(f"{method} ({cls.__name__}) has no parameters {unknown}; it takes "
+                         f"{sorted(cls._param_names())}")
     return cls(**{**METHODS[method][1], **params})
 
 
