@@ -5,13 +5,13 @@ Importing the package registers the tasks with ManiSkill and Gymnasium (``@regis
 ==============================  ==============================  ==========================
 id                              memory for                      hidden variable
 ==============================  ==============================  ==========================
-MemoryManip/FindSoda-v0         learning from failure           drawer holding the soda
-MemoryManip/OpenDoor-v0         learning from failure (short)   the unlocked door
-MemoryManip/BlockSwap-v0        task progress                   initial block assignment
-MemoryManip/UncoverBlocks-v0    learning from failure           cover hiding the block
-MemoryManip/ButtonLightbulb-v0  learning from failure           button-to-bulb wiring
-MemoryManip/ProbeInsert-v0      learning from failure           the deep hole
-MemoryManip/StackLego-v0        learning from failure           the block that stacks
+MemoryManip/FindSoda-v1         learning from failure           drawer holding the soda
+MemoryManip/OpenDoor-v1         learning from failure (short)   the unlocked door
+MemoryManip/BlockSwap-v1        task progress                   initial block assignment
+MemoryManip/UncoverBlocks-v1    learning from failure           cover hiding the block
+MemoryManip/ButtonLightbulb-v1  learning from failure           button-to-bulb wiring
+MemoryManip/ProbeInsert-v1      learning from failure           the deep hole
+MemoryManip/StackLego-v1        learning from failure           the block that stacks
 ==============================  ==============================  ==========================
 
 Use :func:`make_env` for the numpy/Gymnasium view (what ``check_env``, the experts, the CLI and
@@ -30,13 +30,13 @@ from maniskill_tasks.adapter import ManiSkillAdapter
 from maniskill_tasks.experts import WaypointExpert
 
 TASK_IDS: tuple[str, ...] = (
-    "MemoryManip/FindSoda-v0",
-    "MemoryManip/OpenDoor-v0",
-    "MemoryManip/BlockSwap-v0",
-    "MemoryManip/UncoverBlocks-v0",
-    "MemoryManip/ButtonLightbulb-v0",
-    "MemoryManip/ProbeInsert-v0",
-    "MemoryManip/StackLego-v0",
+    "MemoryManip/FindSoda-v1",
+    "MemoryManip/OpenDoor-v1",
+    "MemoryManip/BlockSwap-v1",
+    "MemoryManip/UncoverBlocks-v1",
+    "MemoryManip/ButtonLightbulb-v1",
+    "MemoryManip/ProbeInsert-v1",
+    "MemoryManip/StackLego-v1",
 )
 
 

@@ -57,7 +57,7 @@ class ManiSkillAdapter(gym.Env):
 
     Parameters
     ----------
-    task_id : registered ManiSkill id, e.g. ``"MemoryManip/OpenDoor-v0"``.
+    task_id : registered ManiSkill id, e.g. ``"MemoryManip/OpenDoor-v1"``.
     obs_mode : ``"state"`` or ``"rgb"``.
     render_mode : ``None`` or ``"rgb_array"`` (a 384x384 view from ManiSkill's render camera).
     ignore_terminations : never terminate, only truncate at the time limit (ManiSkill eval style).
@@ -173,6 +173,26 @@ class ManiSkillAdapter(gym.Env):
     def set_state(self, state: dict) -> None:
         """Restore a state from :meth:`get_state` (or one step of a recorded ``env_states`` group)."""
         self.base_env.set_state_dict(_to_batched_tree(state))
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current simulator state (what ``step`` would return), e.g. after :meth:`set_state`."""
+        return self._obs(self.base_env.get_obs())
+
+    @property
+    def episode(self) -> Any:
+        """The episode's layout and hidden variable (the task definition's episode dataclass; privileged)."""
+        return self.base_env.episode
+
+    def render_cameras(self) -> dict[str, np.ndarray]:
+        """The two observation cameras' RGB images now, ``{"third_rgb", "wrist_rgb"}``, in any ``obs_mode``.
+
+        The same pictures an ``obs_mode="rgb"`` env returns in its observation (same sensors, same
+        renderer), rendered on demand: a ``state``-mode env can then show a few chosen frames
+        (frame strips, hiding and evidence tests) without paying for a render at every step.
+        """
+        data = self.base_env._get_obs_sensor_data()
+        return {key: _to_numpy_tree(data[uid]["rgb"], drop_batch=True).astype(np.uint8)
+                for uid, key in CAMERA_KEYS.items()}
 
     def privileged_info(self) -> dict:
         """The hidden variable(s) and task progress (for experts and tests; never for policies)."""

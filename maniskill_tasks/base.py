@@ -57,9 +57,13 @@ class MemoryManipEnv(BaseEnv):
     HOME_FINGER_QPOS: float = 0.04
     #: number of alternatives the expert searches through in random order (0: no search)
     N_SEARCH: int = 0
-    #: third-person camera placement (world frame)
+    #: Third-person camera placement (world frame) and vertical field of view. Every task sets its
+    #: own, framed so that the task's hidden evidence (an opened drawer's inside, the space under a
+    #: lifted cover, a lit bulb, a peg's depth, a tipped block, a door swinging) is in view at the
+    #: default 128 x 128 resolution (tested in tests/test_maniskill_hiding.py).
     third_camera_eye = (0.35, 0.45, 0.45)
     third_camera_target = (-0.05, 0.0, 0.05)
+    third_camera_fov = np.deg2rad(45)
     render_camera_eye = (0.5, 0.5, 0.45)
     render_camera_target = (-0.05, 0.0, 0.05)
 
@@ -82,7 +86,7 @@ class MemoryManipEnv(BaseEnv):
     @property
     def _default_sensor_configs(self):
         pose = sapien_utils.look_at(eye=self.third_camera_eye, target=self.third_camera_target)
-        return [CameraConfig("third_camera", pose, 128, 128, np.deg2rad(70), 0.01, 10)]
+        return [CameraConfig("third_camera", pose, 128, 128, self.third_camera_fov, 0.01, 10)]
 
     @property
     def _default_human_render_camera_configs(self):

@@ -15,62 +15,68 @@ from maniskill_tasks.base import MemoryManipEnv, _np
 from maniskill_tasks.definitions import block_swap as D
 
 
-@register_env("MemoryManip/BlockSwap-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/BlockSwap-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class BlockSwapEnv(MemoryManipEnv):
     """Block-Swap: exchange two cubes' places via a buffer, remembering where each started.
 
-    **Description.** A red and a blue cube stand on two identical grey slot markers (A and B); a
-    yellow marker between them is the buffer. The robot swaps the cubes: A -> buffer, B -> A,
-    buffer -> B.
+    **Description.** A red and a blue cube stand on the table at two places, A (towards -y) and B
+    (towards +y), that nothing marks; a yellow marker between them is the buffer. The robot swaps
+    the cubes: A -> buffer, B -> A, buffer -> B.
 
-    **Observation.** ``state``: both cubes' poses (2 x 7: position, quaternion wxyz) and the three
-    markers' xy (6), plus proprioception; ``rgb``: third-person and wrist RGB plus proprioception.
+    **Observation.** ``state``: both cubes' poses (2 x 7: position, quaternion wxyz) and the buffer
+    marker's xy (2), plus proprioception; ``rgb``: third-person and wrist RGB plus proprioception.
+    Places A and B are not in the observation: they are seen only while a cube stands on them.
 
     **Action.** 7-D absolute TCP target in the robot base frame (``pd_ee_pose``).
 
-    **Hidden state.** The initial assignment (``privileged_info()["red_on_a"]``), saved with the
-    simulator state under ``get_state_dict()["task"]``.
+    **Hidden state.** Once a cube has left it, where A (then B) was: the episode's places
+    (``episode.slots``) and the initial assignment (``privileged_info()["red_on_a"]``), saved with
+    the simulator state under ``get_state_dict()["task"]``.
 
-    **Aliasing.** The initial assignment is random, so the finished swap of an episode that began
-    with red on A (now blue on A, red on B, hand at home, gripper open) is exactly the first
-    picture of an episode that begins with blue on A. In the first case the expert is done and
-    stays home; in the second it starts carrying the cube on A to the buffer. Mid-task, the same
-    holds for "one cube in the buffer": which slot it must return to depends on where it came from.
+    **Aliasing.** Mid-task: with the first cube in the buffer and the hand rising from it, the
+    observation is the same wherever in its region A was (no marker, no trace; the hiding test
+    puts the same scene into episodes with A elsewhere and compares every observation and camera
+    image), but the cube on B must go exactly there (within 2.5 cm; A is drawn from an 8 x 7 cm
+    region). At the end: the initial assignment is random, so the finished swap of an episode that
+    began with red on A (now blue on A, red on B, hand at home, gripper open) is exactly the first
+    picture of an episode that begins with blue on A; in the first case the expert is done and
+    stays home, in the second it starts carrying the cube on A to the buffer.
 
-    **Success.** Each cube rests within 2.5 cm (xy) of the other's starting slot and the gripper
+    **Success.** Each cube rests within 2.5 cm (xy) of the other's starting place and the gripper
     has let go. **Failure** (``"cube_off_table"``): a cube fell off the table.
 
-    **Randomization.** The initial assignment (fair coin), each marker's xy (+-1.5 cm), the robot's
-    initial joints (Gaussian, 0.02 rad).
+    **Randomization.** The initial assignment (fair coin); A and B uniform in 8 x 7 cm regions
+    centred at y = -+14 cm; the buffer marker's xy (+-1.5 cm); the robot's initial joints
+    (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: A and B are unmarked (v0 had grey slot markers, so mid-task the empty marker
+    showed where the next cube goes) and drawn from regions several times the placing tolerance
+    (v0: +-1.5 cm jitter); the state observation holds only the buffer's xy (v0: all three
+    markers'); third camera in front of the row.
     """
 
     FAILURE_NAME = "cube_off_table"
     HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    third_camera_eye = (0.3, 0.0, 0.32)
-    third_camera_target = (-0.05, 0.0, 0.0)
+    third_camera_eye = (0.45, 0.0, 0.4)
+    third_camera_target = (0.0, 0.0, 0.02)
+    third_camera_fov = np.deg2rad(50)
 
     def _build_task_scene(self, options: dict) -> None:
         self.red = actors.build_cube(self.scene, D.CUBE_HALF, [0.85, 0.1, 0.1, 1], "red_cube",
                                      initial_pose=sapien.Pose(p=[D.ROW_X, D.SLOT_Y[0], D.CUBE_HALF]))
         self.blue = actors.build_cube(self.scene, D.CUBE_HALF, [0.1, 0.25, 0.9, 1], "blue_cube",
                                       initial_pose=sapien.Pose(p=[D.ROW_X, D.SLOT_Y[1], D.CUBE_HALF]))
-        self.markers = []
-        for i, (name, color) in enumerate((("slot_a", [0.5, 0.5, 0.5, 1]), ("slot_b", [0.5, 0.5, 0.5, 1]),
-                                           ("buffer", [0.95, 0.85, 0.2, 1]))):
-            m = actors.build_box(self.scene, [D.MARKER_HALF, D.MARKER_HALF, 0.0005], color, name,
-                                 body_type="kinematic", add_collision=False,
-                                 initial_pose=sapien.Pose(p=[D.ROW_X, [D.SLOT_Y[0], D.SLOT_Y[1], D.BUFFER_Y][i], 0.0005]))
-            self.markers.append(m)
+        self.buffer_marker = actors.build_box(self.scene, [D.MARKER_HALF, D.MARKER_HALF, 0.0005],
+                                              [0.95, 0.85, 0.2, 1], "buffer", body_type="kinematic",
+                                              add_collision=False,
+                                              initial_pose=sapien.Pose(p=[D.ROW_X, D.BUFFER_Y, 0.0005]))
 
     def definition_sample(self, rng: np.random.Generator, options: dict):
         return D.sample_episode(rng, options)
 
     def _place_task_scene(self) -> None:
         ep = self.episode
-        for i, m in enumerate(self.markers):
-            m.set_pose(Pose.create_from_pq(torch.tensor([[*ep.slot_xy(i), 0.0005]], dtype=torch.float32)))
+        self.buffer_marker.set_pose(Pose.create_from_pq(torch.tensor([[*ep.slot_xy(2), 0.0005]], dtype=torch.float32)))
         for cube, actor in (("red", self.red), ("blue", self.blue)):
             xy = ep.slot_xy(ep.start_slot(cube))
             actor.set_pose(Pose.create_from_pq(torch.tensor([[*xy, D.CUBE_HALF]], dtype=torch.float32)))
@@ -83,7 +89,7 @@ class BlockSwapEnv(MemoryManipEnv):
 
     def visible_state(self) -> np.ndarray:
         red, blue = self.cube_poses()
-        return np.concatenate([red, blue, np.asarray(self.episode.slots, dtype=np.float64).reshape(-1)])
+        return np.concatenate([red, blue, self.episode.slot_xy(2)])
 
     def _evaluate_np(self) -> dict[str, Any]:
         red, blue = self.cube_poses()
@@ -95,4 +101,4 @@ class BlockSwapEnv(MemoryManipEnv):
         return D.expert_plan(self.episode, order)
 
     def privileged_info(self) -> dict[str, Any]:
-        return {"red_on_a": self.episode.red_on_a}
+        return {"red_on_a": self.episode.red_on_a, "slots": np.asarray(self.episode.slots).tolist()}

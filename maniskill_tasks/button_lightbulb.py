@@ -19,7 +19,7 @@ _RED = [0.85, 0.1, 0.1, 1.0]
 _GREY = [0.45, 0.45, 0.48, 1.0]
 
 
-@register_env("MemoryManip/ButtonLightbulb-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/ButtonLightbulb-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class ButtonLightbulbEnv(D.ButtonLightbulbRules, MemoryManipEnv):
     """Button-Lightbulb: find which button lights the red-base bulb, then activate it.
 
@@ -53,11 +53,14 @@ class ButtonLightbulbEnv(D.ButtonLightbulbRules, MemoryManipEnv):
     **Randomization.** The wiring (uniform over the 6 permutations), which bulb has the red base
     (uniform over 3), the panel's x and y (+-2 cm), the robot's initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: the expert finishes and holds its activation press when its guard stopped it
+    short (in v0 a hand lagging on the way down could end the long press after 4 pressed steps,
+    no activation); third camera in front of the bulbs.
     """
 
-    third_camera_eye = (0.3, -0.3, 0.4)
-    third_camera_target = (0.05, 0.0, 0.02)
+    third_camera_eye = (0.5, 0.0, 0.35)
+    third_camera_target = (0.06, 0.0, 0.03)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         panel_mat = sapien.render.RenderMaterial(base_color=[0.3, 0.32, 0.36, 1])

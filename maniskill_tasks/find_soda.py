@@ -17,14 +17,16 @@ _X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]  # turns SAPIEN's cylinder x a
 _YAW_PI = [0.0, 0.0, 0.0, 1.0]  # turns a prismatic joint's +x axis to -x (towards the robot)
 
 
-@register_env("MemoryManip/FindSoda-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/FindSoda-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class FindSodaEnv(MemoryManipEnv):
     """Find-Soda: find the soda can in one of three identical closed drawers.
 
     **Description.** A cabinet with three identical drawers (side by side, opening towards the
-    robot) stands on the table; a red soda can lies in one drawer. The cabinet's top plate hides
-    a closed drawer's content. The robot opens drawers by hooking its closed fingers behind a
-    drawer's handle bar and pulling.
+    robot) stands on the table; a red soda can stands in one drawer. A closed cabinet is sealed:
+    top plate, dividers and back wall, and front panels a pitch wide that cover the dividers'
+    front edges, so no camera sees into a closed drawer. The drawers are trays with low walls, so
+    once one is pulled out its content stands in full view. The robot opens drawers by hooking
+    its closed fingers behind a drawer's handle bar and pulling.
 
     **Observation.** ``state``: the drawers' openings (3), the soda's position (3, zeros while it
     cannot be seen) and a visibility flag (1), the cabinet's position (2), plus proprioception;
@@ -47,15 +49,20 @@ class FindSodaEnv(MemoryManipEnv):
     **Randomization.** The soda's drawer (uniform over 3), the cabinet's x and y (+-2 cm), the
     robot's initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: the front panels cover the dividers (v0's panels were a drawer wide, and
+    through the slits beside the dividers the soda inside a closed drawer showed in 1-5 pixels
+    of a camera in 13 of 20 seeds); trays with 5.5 cm walls (v0: 10 cm); third camera above the
+    cabinet's far side, looking down at the pulled-out drawer past the hand (v0 looked from
+    behind the arm, which hid the open drawer).
     """
 
     N_SEARCH = D.N_DRAWERS
     HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
     FAILURE_NAME = "reopened_empty_drawer"
     # from the robot's side: pulled-out drawers face the robot
-    third_camera_eye = (-0.25, -0.5, 0.5)
-    third_camera_target = (0.05, 0.0, 0.03)
+    third_camera_eye = (0.25, -0.2, 0.7)
+    third_camera_target = (-0.02, 0.0, 0.03)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         shell = sapien.render.RenderMaterial(base_color=[0.85, 0.85, 0.8, 1])
@@ -76,15 +83,16 @@ class FindSodaEnv(MemoryManipEnv):
         zt = D.CABINET_TOP_Z
         box(root, (depth / 2, 0, sum(zt) / 2), (depth / 2, half_w + 0.005, (zt[1] - zt[0]) / 2), shell)  # top
         box(root, (depth + 0.005, 0, zt[1] / 2), (0.005, half_w + 0.005, zt[1] / 2), shell)  # back wall
+        x0, dt = D.DIVIDER_FRONT_X, D.DIVIDER_THICKNESS
         for i in range(D.N_DRAWERS + 1):
             y = -half_w + i * D.PITCH
-            box(root, (depth / 2 + 0.001, y, zt[0] / 2), (depth / 2 - 0.001, 0.005, zt[0] / 2), shell)  # dividers
+            box(root, ((depth + x0) / 2, y, zt[0] / 2), ((depth - x0) / 2, dt / 2, zt[0] / 2), shell)  # dividers
         for k in range(D.N_DRAWERS):
             yk = (k - (D.N_DRAWERS - 1) / 2) * D.PITCH
             dr = builder.create_link_builder(root)
             dr.set_name(f"drawer_{k}")
             hw, w, f0, f1 = D.DRAWER_WIDTH / 2, D.WALL, D.FLOOR_Z[0], D.FLOOR_Z[1]
-            wall_top = D.CABINET_TOP_Z[0] - 0.012
+            wall_top = D.DRAWER_WALL_TOP
             # link frame = the cabinet frame translated to this drawer's centre line
             box(dr, (D.DRAWER_DEPTH / 2, 0, (f0 + f1) / 2), (D.DRAWER_DEPTH / 2, hw, (f1 - f0) / 2), wood)  # floor
             for side in (-1, 1):
@@ -92,7 +100,8 @@ class FindSodaEnv(MemoryManipEnv):
                     (D.DRAWER_DEPTH / 2, w / 2, (wall_top - f1) / 2), wood)
             box(dr, (D.DRAWER_DEPTH - w / 2, 0, (f1 + wall_top) / 2), (w / 2, hw, (wall_top - f1) / 2), wood)  # back
             ft = D.FRONT_THICKNESS
-            box(dr, (-ft / 2, 0, (f0 + D.FRONT_TOP) / 2), (ft / 2, hw, (D.FRONT_TOP - f0) / 2), wood)  # front panel
+            box(dr, (-ft / 2, 0, (f0 + D.FRONT_TOP) / 2), (ft / 2, D.FRONT_HALF_WIDTH, (D.FRONT_TOP - f0) / 2),
+                wood)  # front panel
             hx, hy, hz = D.HANDLE_HALF
             box(dr, (-D.HANDLE_STANDOFF, 0, D.HANDLE_Z), (hx, hy, hz), dark)  # handle bar
             post_len = D.HANDLE_STANDOFF - ft - hx

@@ -13,17 +13,26 @@ from mani_skill.utils.structs.pose import Pose
 from maniskill_tasks.base import MemoryManipEnv, _np
 from maniskill_tasks.definitions import open_door as D
 
-#: quaternion turning SAPIEN's joint/cylinder x axis into the world's vertical z axis
+#: quaternion turning SAPIEN's cylinder x axis into the world's vertical z axis
 _X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]
+#: quaternion turning a revolute joint's x axis into -z: a positive angle swings the door's free
+#: (-y) edge towards the robot (-x)
+_X_TO_MINUS_Z = [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]
 
 
-@register_env("MemoryManip/OpenDoor-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/OpenDoor-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class OpenDoorEnv(MemoryManipEnv):
-    """Open-Door: push three identical doors until the unlocked one swings open.
+    """Open-Door: pull three identical doors by their handles until the unlocked one swings open.
 
     **Description.** Three identical doors stand in a row in front of a Franka Panda, each on a
-    vertical hinge post at its +y edge, opening inwards (away from the robot). One is unlocked;
-    the hinges of the other two are locked and those doors do not move when pushed.
+    vertical hinge post at its +y edge, opening outwards (towards the robot). Each has a handle
+    on its front face near its free edge: a horizontal bar on two posts, 4.5 cm off the door.
+    One door is unlocked; the hinges of the other two are locked and those doors do not move.
+    A door rests against its stop when closed, so it cannot be pushed open: it opens by pulling
+    its handle. The expert hooks its closed fingers behind the bar and pulls (contact through the
+    handle and the hinge); a locked handle does not give, the guarded pull times out and the
+    expert lets go and goes home; the unlocked door follows the hook, the hand turning with the
+    bar along the door's arc.
 
     **Observation.** ``state``: the doors' hinge angles (3) and the row's position (2), plus
     proprioception; ``rgb``: third-person and wrist RGB plus proprioception (see the adapter).
@@ -34,24 +43,28 @@ class OpenDoorEnv(MemoryManipEnv):
     **Hidden state.** Which door is unlocked (``privileged_info()["unlocked"]``); saved with the
     simulator state under ``get_state_dict()["task"]``.
 
-    **Aliasing.** A locked door does not move, so after the expert has pushed one and returned
-    home the scene and the robot look as they did at the start (all doors closed, hand at home,
-    gripper open): the same observation, but at the start the expert may push any door and now
-    it must push one of the other two. Only memory of the failed push tells them apart.
+    **Aliasing.** A locked door does not move, so after the expert has pulled one's handle and
+    returned home the scene and the robot look as they did at the start (all doors closed, hand
+    at home, gripper closed): the same observation, but at the start the expert may pull any
+    handle and now it must pull one of the other two. Only memory of the failed pull tells them
+    apart.
 
-    **Success.** The unlocked door's hinge angle reaches 0.5 rad. No failure state (short-horizon
-    control case).
+    **Success ("open").** The unlocked door's hinge angle reaches 0.5 rad (29 degrees; its free
+    edge has swung ~5 cm towards the robot). No failure state (short-horizon control case).
 
     **Randomization.** The unlocked door (uniform over 3), the row's x and y (+-2 cm), the robot's
     initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: doors open towards the robot, by a handle bar that the expert hooks and
+    pulls (v0: the doors opened away from the robot and the expert pushed the top of a door with
+    closed fingers; its knob was decoration); cameras reframed.
     """
 
     N_SEARCH = D.N_DOORS
     HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    third_camera_eye = (0.42, 0.3, 0.38)
-    third_camera_target = (0.0, 0.0, 0.04)
+    third_camera_eye = (0.3, -0.3, 0.6)
+    third_camera_target = (0.0, 0.0, 0.05)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         builder = self.scene.create_articulation_builder()
@@ -74,14 +87,23 @@ class OpenDoorEnv(MemoryManipEnv):
             centre = sapien.Pose(p=[0.0, -D.DOOR_WIDTH / 2, D.DOOR_HEIGHT / 2])
             door.add_box_collision(pose=centre, half_size=half)
             door.add_box_visual(pose=centre, half_size=half, material=door_mat)
-            knob = sapien.Pose(p=[-D.DOOR_THICKNESS / 2 - 0.006, -0.85 * D.DOOR_WIDTH, 0.55 * D.DOOR_HEIGHT])
-            door.add_box_visual(pose=knob, half_size=[0.006, 0.006, 0.012], material=knob_mat)
+            # the handle: a bar on two posts, a hook gap between bar and door
+            bar_x = -D.DOOR_THICKNESS / 2 - D.HANDLE_STANDOFF
+            bar_z = D.HANDLE_Z - D.DOOR_GAP
+            parts = [((bar_x, -D.HANDLE_FROM_HINGE, bar_z), D.HANDLE_HALF)]
+            for side in (-1, 1):
+                y = -D.HANDLE_FROM_HINGE + side * (D.HANDLE_HALF[1] - D.HANDLE_POST_HALF_Y)
+                parts.append(((-D.DOOR_THICKNESS / 2 - D.HOOK_GAP / 2, y, bar_z),
+                              (D.HOOK_GAP / 2, D.HANDLE_POST_HALF_Y, D.HANDLE_HALF[2])))
+            for c, hs in parts:
+                door.add_box_collision(pose=sapien.Pose(p=list(c)), half_size=list(hs))
+                door.add_box_visual(pose=sapien.Pose(p=list(c)), half_size=list(hs), material=knob_mat)
             door.set_joint_name(f"hinge_{k}")
             door.set_joint_properties(
                 type="revolute",
                 limits=[[0.0, D.MAX_ANGLE]],
-                pose_in_parent=sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h, D.DOOR_GAP], q=_X_TO_Z),
-                pose_in_child=sapien.Pose(q=_X_TO_Z),
+                pose_in_parent=sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h, D.DOOR_GAP], q=_X_TO_MINUS_Z),
+                pose_in_child=sapien.Pose(q=_X_TO_MINUS_Z),
                 friction=0.05,
                 damping=0.5,
             )

@@ -15,7 +15,7 @@ from maniskill_tasks.definitions import probe_insert as D
 _PARKED_Z = -1.0
 
 
-@register_env("MemoryManip/ProbeInsert-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/ProbeInsert-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class ProbeInsertEnv(D.ProbeInsertRules, MemoryManipEnv):
     """Probe-Insert: find the one hole of three that takes the peg at full depth.
 
@@ -52,11 +52,13 @@ class ProbeInsertEnv(D.ProbeInsertRules, MemoryManipEnv):
     **Randomization.** The deep hole (uniform over 3), the fixture's and the peg's xy
     (+-1.5 cm each), the robot's initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: third camera low in front of the fixture, so the peg's depth in a hole shows
+    (how much of it stands above the rim).
     """
 
-    third_camera_eye = (0.3, -0.35, 0.35)
-    third_camera_target = (0.0, 0.0, 0.03)
+    third_camera_eye = (0.45, 0.05, 0.25)
+    third_camera_target = (0.03, 0.0, 0.06)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         wood = sapien.render.RenderMaterial(base_color=[0.75, 0.62, 0.45, 1])

@@ -12,7 +12,7 @@ from maniskill_tasks.base import MemoryManipEnv, _np
 from maniskill_tasks.definitions import stack_lego as D
 
 
-@register_env("MemoryManip/StackLego-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/StackLego-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class StackLegoEnv(D.StackLegoRules, MemoryManipEnv):
     """Stack-Lego: find the one of two identical-looking blocks whose bottom stacks on the base.
 
@@ -46,11 +46,16 @@ class StackLegoEnv(D.StackLegoRules, MemoryManipEnv):
     **Randomization.** Which block stacks (fair coin), the row's x and the base's y (+-1.5 cm),
     the robot's initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: both blocks stand on the same four wall rims (the solid block's plug stops
+    1 mm above its bottom face) and have the same mass and inertia, so the hidden bottom changes
+    nothing a camera or the state can see until a block is set on the stud (v0's solid bottom
+    settled 7 micrometres elsewhere on the table within 15 steps, and one wrist pixel changed);
+    third camera in front of the row, where a tipped block shows its tilt.
     """
 
-    third_camera_eye = (0.35, 0.0, 0.35)
-    third_camera_target = (-0.05, 0.0, 0.02)
+    third_camera_eye = (0.45, 0.0, 0.3)
+    third_camera_target = (0.0, 0.0, 0.04)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         grey = sapien.render.RenderMaterial(base_color=[0.55, 0.55, 0.6, 1])
@@ -75,6 +80,8 @@ class StackLegoEnv(D.StackLegoRules, MemoryManipEnv):
             mat = sapien.render.RenderMaterial(base_color=green)
             for centre, half in D.block_collision_boxes(hollow=k == good):
                 b.add_box_collision(pose=sapien.Pose(p=list(centre)), half_size=list(half), material=grip, density=400)
+            # the same mass and inertia for both, so the hidden bottom changes nothing but the contacts
+            b.set_mass_and_inertia(D.BLOCK_MASS, sapien.Pose(p=[0, 0, h]), D.block_inertia())
             # the same visual for both: a plain cube (the cavity faces the table, out of view)
             b.add_box_visual(pose=sapien.Pose(p=[0, 0, h]), half_size=[h, h, h], material=mat)
             b.initial_pose = sapien.Pose(p=[D.ROW_X, D.BLOCK_Y[k], 0.0])

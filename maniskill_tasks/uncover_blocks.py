@@ -13,7 +13,7 @@ from maniskill_tasks.base import MemoryManipEnv, _np
 from maniskill_tasks.definitions import uncover_blocks as D
 
 
-@register_env("MemoryManip/UncoverBlocks-v0", max_episode_steps=D.MAX_EPISODE_STEPS)
+@register_env("MemoryManip/UncoverBlocks-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
 class UncoverBlocksEnv(D.UncoverBlocksRules, MemoryManipEnv):
     """Uncover-Blocks: find the red block under one of three identical upturned cups.
 
@@ -43,11 +43,14 @@ class UncoverBlocksEnv(D.UncoverBlocksRules, MemoryManipEnv):
     **Randomization.** The block's cover (uniform over 3), the row's x and y (+-2 cm), the robot's
     initial joints (Gaussian, 0.02 rad).
 
-    **Version.** v0: first version.
+    **Version.** v1: a 4 cm block (v0: 3 cm, a sliver in the third view); third camera low in
+    front of the row, looking under a lifted cover (v0 looked down from above, and the wrist
+    camera never sees under the cover it holds).
     """
 
-    third_camera_eye = (0.35, 0.0, 0.4)
-    third_camera_target = (-0.05, 0.0, 0.02)
+    third_camera_eye = (0.5, 0.0, 0.3)
+    third_camera_target = (0.0, 0.0, 0.04)
+    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         grey = sapien.render.RenderMaterial(base_color=[0.6, 0.62, 0.66, 1])

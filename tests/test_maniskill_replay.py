@@ -14,7 +14,7 @@ maniskill_tasks = pytest.importorskip("maniskill_tasks")
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
 from maniskill_helpers import read_tree as _read, record_demo as record  # noqa: E402
 
-TASK = "MemoryManip/OpenDoor-v0"
+TASK = "MemoryManip/OpenDoor-v1"
 
 
 def _replayed(path: Path) -> dict:

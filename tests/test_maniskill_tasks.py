@@ -10,11 +10,11 @@ maniskill_tasks = pytest.importorskip("maniskill_tasks")
 from maniskill_helpers import flat_state, rollout  # noqa: E402
 
 # part 1's tasks; part 2's are tested in test_maniskill_tasks_part2.py
-TASKS = ["MemoryManip/FindSoda-v0", "MemoryManip/OpenDoor-v0", "MemoryManip/BlockSwap-v0"]
+TASKS = ["MemoryManip/FindSoda-v1", "MemoryManip/OpenDoor-v1", "MemoryManip/BlockSwap-v1"]
 HIDDEN_OPTION = {
-    "MemoryManip/FindSoda-v0": ("soda", [0, 1, 2]),
-    "MemoryManip/OpenDoor-v0": ("unlocked", [0, 1, 2]),
-    "MemoryManip/BlockSwap-v0": ("red_on_a", [0, 1]),
+    "MemoryManip/FindSoda-v1": ("soda", [0, 1, 2]),
+    "MemoryManip/OpenDoor-v1": ("unlocked", [0, 1, 2]),
+    "MemoryManip/BlockSwap-v1": ("red_on_a", [0, 1]),
 }
 
 
@@ -33,7 +33,7 @@ def test_ids_registered_and_namespaced():
     for t in maniskill_tasks.TASK_IDS:
         assert gym.spec(t).namespace == "MemoryManip"
     with pytest.raises(KeyError, match="known"):
-        maniskill_tasks.make_env("MemoryManip/Nope-v0")
+        maniskill_tasks.make_env("MemoryManip/Nope-v1")
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -70,7 +70,7 @@ def test_state_obs_never_shows_hidden(envs, task):
         assert env.unwrapped.privileged_info()[key] == v
         firsts.append(obs)
     for o in firsts[1:]:
-        if task == "MemoryManip/BlockSwap-v0":
+        if task == "MemoryManip/BlockSwap-v1":
             # the cubes trade places, which is visible; the picture is the same up to the colours
             np.testing.assert_allclose(o["state"][:7], firsts[0]["state"][7:14])
             np.testing.assert_allclose(o["state"][14:], firsts[0]["state"][14:])
@@ -107,7 +107,7 @@ def _run_until_label(env, expert, obs, info, stop, max_steps):
     raise AssertionError("aliasing point not reached")
 
 
-@pytest.mark.parametrize("task,word", [("MemoryManip/FindSoda-v0", "drawer"), ("MemoryManip/OpenDoor-v0", "door")])
+@pytest.mark.parametrize("task,word", [("MemoryManip/FindSoda-v1", "drawer"), ("MemoryManip/OpenDoor-v1", "handle")])
 def test_aliasing_search_tasks(envs, task, word):
     """After one failed attempt and the return home, the observation equals the first one,
     but the expert's next target is a different alternative."""
@@ -137,7 +137,7 @@ def test_aliasing_search_tasks(envs, task, word):
 def test_aliasing_block_swap(envs):
     """The finished swap of one assignment looks like the start of the other; the expert then
     stays put in one case and starts carrying in the other."""
-    env = maniskill_tasks.make_env("MemoryManip/BlockSwap-v0", ignore_terminations=True)
+    env = maniskill_tasks.make_env("MemoryManip/BlockSwap-v1", ignore_terminations=True)
     try:
         obs, info = env.reset(seed=4, options={"red_on_a": 1})
         slots = np.asarray(env.unwrapped.base_env.episode.slots)
@@ -155,7 +155,9 @@ def test_aliasing_block_swap(envs):
         np.testing.assert_allclose(obs["state"][:3], start["state"][:3], atol=0.02)  # red position
         np.testing.assert_allclose(obs["state"][7:10], start["state"][7:10], atol=0.02)  # blue position
         np.testing.assert_allclose(obs["state"][14:], start["state"][14:])
-        np.testing.assert_allclose(obs["proprio"][:3], start["proprio"][:3], atol=0.03)
+        # the hand: the expert's home is nominal, an episode's start pose carries the reset's joint
+        # noise (0.02 rad per joint: up to a few cm at the TCP), so they agree to within that noise
+        np.testing.assert_allclose(obs["proprio"][:3], start["proprio"][:3], atol=0.04)
         assert np.linalg.norm(hold_action[:3] - obs["proprio"][:3]) < 0.02  # done: stays home
         assert np.linalg.norm(fresh.plan[0].pos - start["proprio"][:3]) > 0.1  # starts: heads for slot A
     finally:
@@ -172,7 +174,7 @@ def test_expert_succeeds_on_a_few_seeds(envs, task):
 
 
 def test_find_soda_reopening_an_empty_drawer_fails(envs):
-    env = envs["MemoryManip/FindSoda-v0"]
+    env = envs["MemoryManip/FindSoda-v1"]
     obs, _ = env.reset(seed=0, options={"soda": 2})
     task = env.unwrapped.base_env
     import torch
@@ -188,12 +190,49 @@ def test_find_soda_reopening_an_empty_drawer_fails(envs):
     assert not infos[2][1]["is_success"]
 
 
-def test_open_door_locked_doors_do_not_move(envs):
-    env = envs["MemoryManip/OpenDoor-v0"]
-    out = rollout(env, seed=7, steps=env.max_episode_steps, options={"unlocked": 0})
+def test_open_door_opens_by_its_handle(envs):
+    """A locked door resists the pull on its handle (the guarded pull times out, the door does not
+    move); the unlocked one follows the hooked fingers: the hand stays in its handle's hook gap
+    while the door swings open. A door cannot be pushed open (it opens towards the robot)."""
+    from maniskill_tasks.definitions import open_door as OD
+    from maniskill_tasks.definitions.common import base_to_world
+
+    env = envs["MemoryManip/OpenDoor-v1"]
+    env.reset(seed=7)
+    expert = maniskill_tasks.make_expert(env)
+    expert.reset()
+    order = [int(k) for k in expert.order]
+    out = rollout(env, seed=7, steps=env.max_episode_steps, options={"unlocked": order[-1]})
     angles = np.stack([o["state"][:3] for o in out["obs"]])
-    assert out["info"][-1]["is_success"]
-    assert np.abs(angles[:, 1:]).max() < 1e-3 and angles[-1, 0] >= 0.5
+    assert out["info"][-1]["is_success"] and angles[-1, order[-1]] >= OD.OPEN_ANGLE
+    assert np.abs(angles[:, order[:-1]]).max() < 1e-3
+    labels = out["label"]
+    pulls = {k: sum(lab == f"pull handle {k}" for lab in labels) for k in order}
+    assert all(pulls[k] >= OD.PULL_STEPS for k in order[:-1])  # a locked handle: the pull timed out
+    ep = env.unwrapped.episode
+    for obs, lab in zip(out["obs"][:-1], labels):
+        if lab.startswith("swing door"):
+            # the TCP stays in the hook gap of the turning door: at the door's own angle, the hook
+            # point is within the gap's half-width (and the bar's half-length) of the TCP
+            tcp = base_to_world(obs["proprio"][:3])
+            hook = OD.hook_position(ep, order[-1], float(obs["state"][order[-1]]))
+            assert np.linalg.norm(tcp[:2] - hook[:2]) < OD.HOOK_GAP / 2 + 0.005
+    # pushing the unlocked door's front (v0's way of opening it) does not open it: it opens towards the robot
+    from maniskill_tasks.definitions.common import GRIPPER_CLOSED, Waypoint, WaypointFollower, world_to_base
+
+    obs, info = env.reset(seed=7, options={"unlocked": 0})
+    y = OD.hinge_position(ep, 0)[1] - 0.7 * OD.DOOR_WIDTH
+    z = OD.DOOR_GAP + OD.DOOR_HEIGHT - 0.03
+    pre, push = (world_to_base([ep.front_x + dx, y, z]) for dx in (-0.05, 0.06))
+    follower = WaypointFollower([Waypoint(pre + [0, 0, 0.06], OD.HOME_EULER, GRIPPER_CLOSED),
+                                 Waypoint(pre, OD.HOME_EULER, GRIPPER_CLOSED, speed=0.015),
+                                 Waypoint(push, OD.HOME_EULER, GRIPPER_CLOSED, speed=0.008, max_steps=22)])
+    touched = False
+    for _ in range(80):
+        obs, *_ = env.step(follower.act(obs["proprio"][:3], obs["proprio"][3:6]))
+        touched |= base_to_world(obs["proprio"][:3])[0] > ep.front_x - 0.02
+        assert abs(obs["state"][0]) < 1e-3
+    assert touched  # the fingers did reach the door
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -217,11 +256,11 @@ def test_rendering_smoke(task):
 def test_recording_env_info_makes_the_same_env():
     import gymnasium as gym
 
-    env = maniskill_tasks.make_env("MemoryManip/OpenDoor-v0")
+    env = maniskill_tasks.make_env("MemoryManip/OpenDoor-v1")
     info = env.unwrapped.recording_env_info()
-    assert info["env_id"] == "MemoryManip/OpenDoor-v0" and info["max_episode_steps"] == env.max_episode_steps
+    assert info["env_id"] == "MemoryManip/OpenDoor-v1" and info["max_episode_steps"] == env.max_episode_steps
     assert info["env_kwargs"]["control_mode"] == "pd_ee_pose" and info["env_kwargs"]["sim_backend"] == "physx_cpu"
-    assert env.unwrapped.control_mode == "pd_ee_pose" and env.spec.id == "MemoryManip/OpenDoor-v0"
+    assert env.unwrapped.control_mode == "pd_ee_pose" and env.spec.id == "MemoryManip/OpenDoor-v1"
     raw = gym.make(info["env_id"], **info["env_kwargs"]).unwrapped
     raw.reset(seed=9)
     env.reset(seed=9)

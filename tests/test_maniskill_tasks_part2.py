@@ -16,41 +16,27 @@ from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
 from maniskill_helpers import flat_state, record_demo, rollout  # noqa: E402
 
-UNCOVER, BUTTON, PROBE = "MemoryManip/UncoverBlocks-v0", "MemoryManip/ButtonLightbulb-v0", "MemoryManip/ProbeInsert-v0"
-STACK = "MemoryManip/StackLego-v0"
+UNCOVER, BUTTON, PROBE = "MemoryManip/UncoverBlocks-v1", "MemoryManip/ButtonLightbulb-v1", "MemoryManip/ProbeInsert-v1"
+STACK = "MemoryManip/StackLego-v1"
 TASKS = [UNCOVER, BUTTON, PROBE, STACK]
+
+
+DEFINITION = {UNCOVER: UB, BUTTON: BL, PROBE: PI, STACK: SL}
 
 
 def hidden_options(task: str, env) -> list[dict]:
     """Reset options that give every value of the task's hidden variable (same layout for a seed)."""
-    if task == UNCOVER:
-        return [{"block": k} for k in range(UB.N_COVERS)]
-    if task == PROBE:
-        return [{"deep": k} for k in range(PI.N_HOLES)]
-    if task == STACK:
-        return [{"good": k} for k in range(SL.N_BLOCKS)]
-    return [{"mapping": m} for m in ([0, 1, 2], [1, 2, 0], [2, 0, 1])]
+    opts = DEFINITION[task].hidden_options()
+    return opts[:3] if task == BUTTON else opts  # three of the six wirings are enough here
 
 
 def option_making_target(task: str, env, seed: int, k: int) -> dict:
     """Reset options under which the alternative ``k`` is the right one (for a given seed's layout)."""
-    if task == UNCOVER:
-        return {"block": k}
-    if task == PROBE:
-        return {"deep": k}
-    if task == STACK:
-        return {"good": k}
     env.reset(seed=seed)
-    red = env.unwrapped.base_env.episode.red
-    others = [j for j in range(BL.N_BUTTONS) if j != red]
-    mapping = [0] * BL.N_BUTTONS
-    mapping[k] = red
-    for i, b in zip([i for i in range(BL.N_BUTTONS) if i != k], others):
-        mapping[i] = b
-    return {"mapping": mapping}
+    return DEFINITION[task].target_options(env.unwrapped.episode, k)
 
 
-HIDDEN_KEY = {UNCOVER: "block", PROBE: "deep", BUTTON: "mapping", STACK: "good"}
+HIDDEN_KEY = {task: definition.HIDDEN_KEY for task, definition in DEFINITION.items()}
 
 
 @pytest.fixture(scope="module")
@@ -254,9 +240,10 @@ def test_button_probe_is_not_an_activation(envs):
         if term or trunc:
             break
     assert info["is_success"] and info["failure"] is None
-    probe_steps = [h for h, lab in zip(out["held"], out["label"]) if not lab.startswith("activate")]
+    activation = ("activate", "hold button")
+    probe_steps = [h for h, lab in zip(out["held"], out["label"]) if not lab.startswith(activation)]
     assert 0 < max(probe_steps) < BL.ACTIVATE_STEPS  # the probe pressed it, briefly
-    assert not any(s for s, lab in zip(out["succ"], out["label"]) if not lab.startswith("activate"))
+    assert not any(s for s, lab in zip(out["succ"], out["label"]) if not lab.startswith(activation))
     # re-pressing the first, wrongly wired button is the failure: lift the hand off the
     # activated button, then hold the wrong one down (through its spring's drive target)
     up = obs["proprio"] + np.array([0, 0, 0.04, 0, 0, 0, 0], dtype=np.float32)

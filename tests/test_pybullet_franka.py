@@ -10,6 +10,7 @@ import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
 
+import maniskill_tasks
 import pybullet_franka
 from camp import envs as camp_envs
 from maniskill_tasks.definitions import button_lightbulb as BL
@@ -19,16 +20,17 @@ from maniskill_tasks.definitions import uncover_blocks as UB
 from maniskill_tasks.definitions.common import ROBOT_BASE_POS
 from pybullet_franka.robot import kinematics
 
-TASKS = list(pybullet_franka.TASK_IDS)
-#: the twin's id -> the ManiSkill id of the same task
-MANISKILL_ID = {t: t.replace("MemoryManipBullet/", "MemoryManip/") for t in TASKS}
-#: tasks whose expert meets the bar on the twin (Probe-Insert's does not yet: see the README)
-EXPERT_TASKS = [t for t in TASKS if "ProbeInsert" not in t]
-HIDDEN_KEY = {"UncoverBlocks": "block", "ProbeInsert": "deep", "ButtonLightbulb": "mapping", "StackLego": "good"}
-
 
 def short(task: str) -> str:
     return task.split("/")[1].split("-")[0]
+
+
+TASKS = list(pybullet_franka.TASK_IDS)
+#: the twin's id -> the ManiSkill id of the same task
+MANISKILL_ID = {t: next(m for m in maniskill_tasks.TASK_IDS if short(m) == short(t)) for t in TASKS}
+#: tasks whose expert meets the bar on the twin (Probe-Insert's does not yet: see the README)
+EXPERT_TASKS = [t for t in TASKS if "ProbeInsert" not in t]
+HIDDEN_KEY = {"UncoverBlocks": "block", "ProbeInsert": "deep", "ButtonLightbulb": "mapping", "StackLego": "good"}
 
 
 def hidden_options(task: str) -> list[dict]:

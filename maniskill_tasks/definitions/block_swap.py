@@ -1,10 +1,12 @@
 """Block-Swap, simulator-free: layout, randomization, hidden variable, success and expert plan.
 
-A red and a blue cube sit on two identical slot markers, A and B; a third, differently coloured
+A red and a blue cube stand on the table at two places, A and B, that nothing marks; a yellow
 marker between them is the buffer. The robot must swap the cubes through the buffer: the cube
 on A goes to the buffer, the cube on B goes to A, then the cube in the buffer goes to B. Which
 colour starts on A is random per episode, so the final picture of one episode is the first
-picture of another.
+picture of another; and A and B are drawn anywhere in two 8 x 7 cm regions, several times the
+placing tolerance, so once the first cube has left A nothing in view says where A was: only
+memory of the first picture does.
 """
 
 from __future__ import annotations
@@ -16,12 +18,13 @@ import numpy as np
 from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 CUBE_HALF = 0.02
-MARKER_HALF = 0.035  # half side of the square slot markers
-ROW_X = 0.02  # nominal world x of the row of slots
-SLOT_Y = (-0.13, 0.13)  # nominal world y of slots A and B
+MARKER_HALF = 0.035  # half side of the square buffer marker
+ROW_X = 0.02  # nominal world x of the row (the regions' and the buffer's centre)
+SLOT_Y = (-0.14, 0.14)  # world y of the centres of the regions where A and B are drawn
+PLACE_HALF = (0.04, 0.035)  # half extents (x, y) of those regions: A and B are uniform in them
 BUFFER_Y = 0.0
-JITTER = 0.015  # half-range of each slot's uniform xy jitter
-PLACE_TOL = 0.025  # success: a cube's centre within this xy distance of its target slot
+BUFFER_JITTER = 0.015  # half-range of the buffer marker's uniform xy jitter
+PLACE_TOL = 0.025  # success: a cube's centre within this xy distance of its target place
 RELEASED_WIDTH = 0.05  # success also needs the gripper opened at least this wide (the cube let go)
 MAX_EPISODE_STEPS = 300
 HOME_FINGER_QPOS = 0.04
@@ -37,8 +40,10 @@ class BlockSwapEpisode:
 
     Attributes
     ----------
-    slots : (3, 2) world xy of slot A, slot B and the buffer (visible markers).
-    red_on_a : 1 if the red cube starts on slot A (blue on B), 0 for the opposite (hidden).
+    slots : (3, 2) world xy of place A, place B and the buffer. A and B are unmarked: they are seen
+        only while a cube stands on them (at the start), so mid-task they are hidden; the buffer
+        has a marker.
+    red_on_a : 1 if the red cube starts on A (blue on B), 0 for the opposite (seen at the start).
     """
 
     slots: tuple
@@ -72,7 +77,8 @@ def sample_episode(rng: np.random.Generator, options: dict | None = None) -> Blo
     """
     options = options or {}
     nominal = np.array([[ROW_X, SLOT_Y[0]], [ROW_X, SLOT_Y[1]], [ROW_X, BUFFER_Y]])
-    slots = nominal + rng.uniform(-JITTER, JITTER, size=(3, 2))
+    half = np.array([PLACE_HALF, PLACE_HALF, (BUFFER_JITTER, BUFFER_JITTER)])
+    slots = nominal + rng.uniform(-half, half)
     red_on_a = int(rng.integers(2))
     if options.get("slots") is not None:
         slots = np.asarray(options["slots"], dtype=np.float64).reshape(3, 2)
@@ -123,3 +129,30 @@ def expert_plan(ep: BlockSwapEpisode, order: np.ndarray | None = None) -> list[W
     plan = _pick_place(a, buf, "cube on A") + _pick_place(b, a, "cube on B") + _pick_place(buf, b, "cube in buffer")
     plan.append(Waypoint(HOME_POS, HOME_EULER, GRIPPER_OPEN, tol=0.015, label="home"))
     return plan
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable at the hiding stage: where A was
+HIDDEN_KEY = "slots"
+#: the hiding check is made here, not at reset (at reset the cubes stand on A and B, in view):
+#: the first cube has been put in the buffer and the hand is rising from it, A is empty
+HIDING_STAGE = "above cube on B"
+#: no attempt has an outcome to show: A and B are in view at the start, while the cubes stand on them
+EVIDENCE_WAYPOINT = None
+def hidden_options(ep: BlockSwapEpisode) -> list[dict]:
+    """Reset options that keep ``ep``'s assignment, B and buffer, with A at ``ep``'s place or elsewhere in its region.
+
+    The other places are three corners of A's region (at 80% of its half extents), the three
+    farthest from ``ep``'s A: each at least 4 cm from it, more than :data:`PLACE_TOL`, so a cube
+    put where A was in one episode misses it in another.
+    """
+    centre, half = np.array([ROW_X, SLOT_Y[0]]), 0.8 * np.asarray(PLACE_HALF)
+    corners = [centre + half * np.array(s) for s in ((-1, -1), (-1, 1), (1, -1), (1, 1))]
+    a = ep.slot_xy(0)
+    corners.sort(key=lambda c: -np.linalg.norm(c - a))
+    out = []
+    for place in [a] + corners[:3]:
+        slots = np.array(ep.slots, dtype=np.float64)
+        slots[0] = place
+        out.append({"red_on_a": ep.red_on_a, HIDDEN_KEY: slots.tolist()})
+    return out

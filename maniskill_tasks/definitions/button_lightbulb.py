@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
+from itertools import permutations
 
 import numpy as np
 
@@ -174,6 +175,9 @@ def expert_plan(ep: ButtonLightbulbEpisode, order: np.ndarray) -> list[Waypoint]
             plan += [
                 Waypoint(press, e, g, speed=0.005, tol=0.003, max_steps=14, hold=ACTIVATE_STEPS + 10,
                          max_lag=PRESS_MAX_LAG, label=f"activate button {k}"),
+                # if the guard stopped the press short (the hand lagging on the way down), finish
+                # it and hold: the press target is within the cap's travel, so no force builds up
+                Waypoint(press, e, g, speed=0.005, tol=1.0, hold=ACTIVATE_STEPS + 5, label=f"hold button {k}"),
             ]
             break
         plan += [Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home")]
@@ -240,3 +244,28 @@ class ButtonLightbulbRules:
     def privileged_info(self) -> dict[str, Any]:
         return {"mapping": list(self.episode.mapping), "target_button": self.episode.target_button,
                 "status": self.status.tolist(), "held": self.held.tolist(), "repressed": self.repressed}
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "mapping"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: the probed
+#: button is held down and the bulb wired to it glows, the red-base one or a grey-base one
+EVIDENCE_WAYPOINT = "probe button"
+
+
+def hidden_options(ep=None) -> list[dict]:
+    """Reset options for every wiring (all 6 permutations; the red base stays the seed's)."""
+    return [{HIDDEN_KEY: list(m)} for m in permutations(range(N_BUTTONS))]
+
+
+def target_options(ep: ButtonLightbulbEpisode, k: int) -> dict:
+    """Reset options under which button ``k`` is wired to the red-base bulb (the others in order)."""
+    others = [j for j in range(N_BUTTONS) if j != ep.red]
+    mapping = [0] * N_BUTTONS
+    mapping[k] = ep.red
+    for i, b in zip([i for i in range(N_BUTTONS) if i != k], others):
+        mapping[i] = b
+    return {HIDDEN_KEY: mapping}

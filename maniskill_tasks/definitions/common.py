@@ -142,6 +142,27 @@ def gripper_state_from_width(width: np.ndarray) -> np.ndarray:
     return 2.0 * np.asarray(width, dtype=np.float64) / GRIPPER_MAX_WIDTH - 1.0
 
 
+# ----------------------------------------------------------------------------------- hiding checks
+def index_variable(key: str, n: int) -> tuple[Callable[..., list[dict]], Callable[[Any, int], dict]]:
+    """``(hidden_options, target_options)`` of a task whose hidden variable is which of ``n`` alternatives is right.
+
+    ``hidden_options(ep=None)`` gives the reset options for every value (``[{key: 0}, ...]``; the
+    layout stays the seed's); ``target_options(ep, k)`` the options under which alternative ``k``
+    is the right one. The hiding and evidence checks (:mod:`maniskill_tasks.definitions.checks`)
+    call them.
+    """
+
+    def hidden_options(ep: Any = None) -> list[dict]:
+        return [{key: k} for k in range(n)]
+
+    def target_options(ep: Any, k: int) -> dict:
+        return {key: int(k)}
+
+    hidden_options.__doc__ = f"Reset options for every value of ``{key}`` (0..{n - 1}; the layout stays the seed's)."
+    target_options.__doc__ = f"Reset options under which alternative ``k`` is the right one (``{key}=k``)."
+    return hidden_options, target_options
+
+
 # ----------------------------------------------------------------------------------- waypoints
 @dataclass(frozen=True)
 class Waypoint:

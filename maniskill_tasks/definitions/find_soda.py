@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
 
 N_DRAWERS = 3
 PITCH = 0.14  # drawer centre-to-centre distance along y
@@ -25,6 +25,16 @@ FLOOR_Z = (0.012, 0.018)  # z range of a drawer's floor
 CABINET_TOP_Z = (0.112, 0.122)  # the cabinet's top plate: drawer contents are invisible when closed
 FRONT_TOP = CABINET_TOP_Z[1]  # the front panel covers the slit under the top plate
 FRONT_THICKNESS = 0.012
+#: A front panel is nearly a pitch wide, so it covers the front edge of the dividers on both sides:
+#: the 2 mm seam between neighbouring panels has a divider behind it. (v0's panels were a drawer
+#: wide, 2 cm narrower than the pitch; through the slits beside the dividers the cameras saw the
+#: soda inside a closed drawer, 1-5 pixels in 13 of 20 seeds.)
+FRONT_HALF_WIDTH = PITCH / 2 - 0.001
+#: Height of a drawer's side and back walls: a tray, low enough that the soda (7 cm tall) stands
+#: well above them once its drawer is out and is seen from the side as well as from above.
+DRAWER_WALL_TOP = 0.055
+DIVIDER_THICKNESS = 0.01
+DIVIDER_FRONT_X = 0.001  # the dividers start 1 mm behind the closed front panels' back faces
 HANDLE_Z = 0.095  # centre height of the handle bar
 HANDLE_STANDOFF = 0.058  # handle bar centre in front of the front panel's back face
 HANDLE_HALF = (0.006, 0.05, 0.006)  # half sizes of the bar (x, y, z)
@@ -157,3 +167,15 @@ def expert_plan(ep: FindSodaEpisode, order: np.ndarray) -> list[Waypoint]:
             Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home"),
         ]
     return plan
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "soda"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: a drawer is
+#: pulled out: the soda in it, or nothing
+EVIDENCE_WAYPOINT = "pull drawer"
+
+hidden_options, target_options = index_variable(HIDDEN_KEY, N_DRAWERS)

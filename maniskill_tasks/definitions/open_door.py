@@ -1,11 +1,19 @@
 """Open-Door, simulator-free: layout, randomization, hidden variable, success and expert plan.
 
 Three identical doors stand side by side in front of the robot, each hinged on a vertical post
-at its +y edge and opening inwards (away from the robot) when pushed. Only one of them is
-unlocked; the other two have their hinge locked and do not move at all when pushed. The expert
-pushes the doors in a random order, one at a time, returns to its home pose after every locked
-door, and stops once a door swings open. A short-horizon task with little memory demand (the
-paper's control case): at most three attempts.
+at its +y edge and opening outwards, towards the robot. A horizontal handle bar on stand-offs
+sits on each door's front face near its free edge. Only one door is unlocked; the other two
+have their hinge locked and do not move at all. A door can only open towards the robot (it
+rests against its stop at angle 0), so it opens by pulling, and its handle is the only thing on
+it to pull: the expert hooks its closed fingers behind the handle bar and pulls. The pull on a
+locked door is a guarded move: the handle does not give, the commanded target stops running
+ahead of the hand, and after a short while the expert lets go, lifts its hand out of the handle
+and returns home. The pull on the unlocked door swings it open along its arc, the hand turning
+with the bar. A short-horizon task with little memory demand (the paper's control case): at
+most three attempts.
+
+"Open" (success): the unlocked door's hinge angle is at least :data:`OPEN_ANGLE` (0.5 rad,
+29 degrees; its free edge has swung ~5 cm towards the robot).
 """
 
 from __future__ import annotations
@@ -14,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
 
 N_DOORS = 3
 DOOR_WIDTH = 0.11  # along y
@@ -23,20 +31,40 @@ DOOR_THICKNESS = 0.012
 DOOR_PITCH = 0.135  # centre-to-centre distance along y
 POST_RADIUS = 0.008
 DOOR_GAP = 0.004  # the door's lower edge floats this far above the table (no table friction)
-MAX_ANGLE = 1.4  # an unlocked door opens up to this angle (radians)
+MAX_ANGLE = 1.4  # an unlocked door opens up to this angle (radians, towards the robot)
 OPEN_ANGLE = 0.5  # success: the unlocked door is open at least this far (radians)
 FRONT_X = 0.07  # nominal world x of the doors' front faces (clear of the hand at home)
 JITTER = 0.02  # half-range of the uniform jitter of the row's position (x and y)
 MAX_EPISODE_STEPS = 200
 
+#: The handle: a horizontal bar (along the door's width) held off the front face by two posts.
+HANDLE_FROM_HINGE = 0.075  # bar centre's distance from the hinge axis, along the door
+HANDLE_Z = DOOR_GAP + DOOR_HEIGHT - 0.036  # bar centre height above the table
+HANDLE_STANDOFF = 0.045  # bar centre in front of the door's front face
+HANDLE_HALF = (0.006, 0.03, 0.006)  # half sizes of the bar (across the door, along it, vertical)
+HANDLE_POST_HALF_Y = 0.0025  # the posts at the bar's two ends are 5 mm thick
+#: The gap between the door's front face and the bar's inner face, where the fingers hook in.
+HOOK_GAP = HANDLE_STANDOFF - HANDLE_HALF[0]
+FINGER_HALF = 0.011  # half thickness of the closed fingers across the bar (yaw 0)
+#: The fingers come down 4 mm in front of the bar's inner face, so a pull meets the bar at once
+#: (no free travel that a pull on a locked door could mistake for the door giving way).
+HOOK_CLEARANCE = 0.004
+
 #: The gripper stays closed for the whole episode (the robot starts with it closed): the closed
-#: fingers are the pusher, and the gripper state at home is the same before and after a push.
+#: fingers are the hook, and the gripper state at home is the same before and after a pull.
 GRIPPER = GRIPPER_CLOSED
 HOME_FINGER_QPOS = 0.0
-PUSH_EULER = DOWN.copy()
 #: Home TCP position (base frame), where the expert starts and returns after a failed attempt.
 HOME_POS = np.array([0.615, 0.0, 0.17])
 HOME_EULER = DOWN.copy()
+#: TCP height while hooked: the fingers cover the bar, the hand's body passes above the doors.
+HOOK_TCP_Z = HANDLE_Z + 0.004
+APPROACH_DZ = 0.06  # the hand comes down into the handle from this far above
+PULL_ANGLE = 0.3  # the first pull (the same on every door) aims at this angle
+SWING_ANGLES = (0.45, 0.6, 0.75, 0.85)  # then the unlocked door is swung open along these
+PULL_SPEED = 0.004  # metres per step of the guarded pull
+PULL_MAX_LAG = 0.006  # a locked handle stops the guarded pull once the target is 6 mm ahead
+PULL_STEPS = 25  # ... and the expert gives up on it after this many steps
 
 
 @dataclass(frozen=True)
@@ -87,6 +115,23 @@ def hinge_position(ep: OpenDoorEpisode, k: int) -> np.ndarray:
     return np.array([ep.front_x + DOOR_THICKNESS / 2, door_center_y(ep, k) + DOOR_WIDTH / 2, DOOR_GAP])
 
 
+def door_point(ep: OpenDoorEpisode, k: int, local_xy: np.ndarray, angle: float) -> np.ndarray:
+    """World xy of a point fixed to door ``k`` when the door is open by ``angle``.
+
+    ``local_xy`` is the point's offset from the hinge axis with the door closed (world axes). A
+    door opening towards the robot turns clockwise seen from above (about -z).
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = np.asarray(local_xy, dtype=np.float64)
+    return hinge_position(ep, k)[:2] + np.array([c * x + s * y, -s * x + c * y])
+
+
+def hook_position(ep: OpenDoorEpisode, k: int, angle: float = 0.0) -> np.ndarray:
+    """World TCP position hooked into door ``k``'s handle (fingers just inside the bar) at ``angle``."""
+    local = np.array([-DOOR_THICKNESS / 2 - HOOK_GAP + FINGER_HALF + HOOK_CLEARANCE, -HANDLE_FROM_HINGE])
+    return np.array([*door_point(ep, k, local, angle), HOOK_TCP_Z])
+
+
 def door_limits(ep: OpenDoorEpisode) -> np.ndarray:
     """(N_DOORS, 2) hinge limits: ``[0, MAX_ANGLE]`` for the unlocked door, ``[0, 0]`` for the others."""
     lim = np.zeros((N_DOORS, 2))
@@ -99,30 +144,50 @@ def is_success(door_angles: np.ndarray, ep: OpenDoorEpisode) -> bool:
     return bool(np.asarray(door_angles)[ep.unlocked] >= OPEN_ANGLE)
 
 
-def expert_plan(ep: OpenDoorEpisode, order: np.ndarray) -> list[Waypoint]:
-    """Waypoints (base frame) that push the doors in ``order`` until the unlocked one opens.
+def _hook_euler(angle: float) -> np.ndarray:
+    # XYZ Euler (pi, 0, c) is the hand pointing down turned by -c about the world z axis: a
+    # third angle of +angle turns the fingers with the door (which turns by -angle)
+    return DOWN + np.array([0.0, 0.0, angle])
 
-    A locked door is pushed until the push times out (the hand cannot get through), then the
-    hand backs off and returns home; the plan ends after the push that opens the unlocked door.
+
+def expert_plan(ep: OpenDoorEpisode, order: np.ndarray) -> list[Waypoint]:
+    """Waypoints (base frame) that pull the doors' handles in ``order`` until the unlocked one opens.
+
+    Every attempt begins the same way: down into the handle, then a guarded pull towards the
+    robot. A locked handle does not give: the pull times out, the hand moves back off the bar,
+    lifts out of the handle and returns home. The unlocked door follows the first pull and the
+    hand swings it open along its arc.
     """
     plan: list[Waypoint] = []
-    # the fingertips touch the top 4 cm of the door; the hand's body passes above its top edge
-    z = DOOR_GAP + DOOR_HEIGHT - 0.03
-    lead = 0.011  # distance from the TCP to the front face of the closed fingers
+    g = GRIPPER
     for k in order:
         k = int(k)
-        y = hinge_position(ep, k)[1] - 0.7 * DOOR_WIDTH
-        pre = world_to_base([ep.front_x - lead - 0.04, y, z])
-        push = world_to_base([ep.front_x - lead + 0.075, y, z])
+        hook = world_to_base(hook_position(ep, k))
         plan += [
-            Waypoint(pre + [0, 0, 0.06], PUSH_EULER, GRIPPER, label=f"above door {k}"),
-            Waypoint(pre, PUSH_EULER, GRIPPER, speed=0.015, label=f"in front of door {k}"),
-            Waypoint(push, PUSH_EULER, GRIPPER, speed=0.008, tol=0.01, max_steps=22, label=f"push door {k}"),
+            Waypoint(hook + [0, 0, APPROACH_DZ], HOME_EULER, g, tol=0.01, label=f"above handle {k}"),
+            Waypoint(hook, HOME_EULER, g, speed=0.01, tol=0.006, label=f"hook handle {k}"),
+            Waypoint(world_to_base(hook_position(ep, k, PULL_ANGLE)), _hook_euler(PULL_ANGLE), g, speed=PULL_SPEED,
+                     tol=0.004, max_steps=PULL_STEPS, max_lag=PULL_MAX_LAG, label=f"pull handle {k}"),
         ]
         if k == ep.unlocked:
+            plan += [Waypoint(world_to_base(hook_position(ep, k, a)), _hook_euler(a), g, speed=0.008, tol=0.008,
+                              max_steps=30, label=f"swing door {k} open") for a in SWING_ANGLES]
             break
         plan += [
-            Waypoint(pre, PUSH_EULER, GRIPPER, speed=0.015, label=f"back off door {k}"),
-            Waypoint(HOME_POS, HOME_EULER, GRIPPER, tol=0.015, label="home"),
+            Waypoint(hook, HOME_EULER, g, speed=0.006, tol=0.006, max_steps=15, label=f"let go of handle {k}"),
+            Waypoint(hook + [0, 0, APPROACH_DZ], HOME_EULER, g, speed=0.012, tol=0.01, label=f"lift out of handle {k}"),
+            Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home"),
         ]
     return plan
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "unlocked"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: a handle is
+#: pulled: the door swings, or does not move
+EVIDENCE_WAYPOINT = "pull handle"
+
+hidden_options, target_options = index_variable(HIDDEN_KEY, N_DOORS)

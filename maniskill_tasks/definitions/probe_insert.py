@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_HOLES = 3
 PEG_HALF = (0.01, 0.01, 0.05)  # the square peg (x, y, half length); its frame is at its centre
@@ -248,3 +248,15 @@ class ProbeInsertRules:
 
     def privileged_info(self) -> dict[str, Any]:
         return {"deep": self.episode.deep, "status": self.status.tolist(), "reprobed": self.reprobed}
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "deep"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: the peg is
+#: pushed into a hole: it sinks in to full depth, or stops 2.5 cm in
+EVIDENCE_WAYPOINT = "insert into hole"
+
+hidden_options, target_options = index_variable(HIDDEN_KEY, N_HOLES)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_BLOCKS = 2
 BLOCK_HALF = 0.02  # the blocks are 4 cm cubes (their frame at the bottom face's centre)
@@ -87,21 +87,36 @@ def sample_episode(rng: np.random.Generator, options: dict | None = None) -> Sta
     return StackLegoEpisode(row_x, base_y, good)
 
 
+#: the solid block's plug (the cavity filled) stops this far above the bottom face, so that both
+#: blocks stand on the table on the very same four wall rims: with the same contacts and the same
+#: mass (:data:`BLOCK_MASS`) they settle identically (v0's solid bottom touched the table with its
+#: whole face and settled 7 micrometres elsewhere within 15 steps, a leak of the hidden variable)
+PLUG_GAP = 0.001
+#: both blocks weigh the same (a 4 cm cube of density 400 kg/m^3), centre of mass at their middle
+BLOCK_MASS = 400.0 * (2 * BLOCK_HALF) ** 3
+
+
 def block_collision_boxes(hollow: bool) -> list[tuple[tuple, tuple]]:
     """A block's collision boxes ``(centre, half size)`` in its frame (the bottom face's centre).
 
-    The top part is solid; the bottom part is either solid or four walls around a 3 x 3 x 1.5 cm
-    cavity that fits over the stud. Both blocks look like the same plain cube.
+    The top part is solid; the bottom part is four walls around a 3 x 3 x 1.5 cm cavity, which
+    fits over the stud in the hollow block and is filled, but for a 1 mm gap at the bottom
+    (:data:`PLUG_GAP`), in the solid one. Both blocks look like the same plain cube.
     """
     h, w, hb = BLOCK_HALF, WALL, BOTTOM_H
     boxes = [((0.0, 0.0, hb + (2 * h - hb) / 2), (h, h, (2 * h - hb) / 2))]
-    if hollow:
-        for cx, cy, hx, hy in ((h - w / 2, 0, w / 2, h), (-h + w / 2, 0, w / 2, h),
-                               (0, h - w / 2, h - w, w / 2), (0, -h + w / 2, h - w, w / 2)):
-            boxes.append(((cx, cy, hb / 2), (hx, hy, hb / 2)))
-    else:
-        boxes.append(((0.0, 0.0, hb / 2), (h, h, hb / 2)))
+    for cx, cy, hx, hy in ((h - w / 2, 0, w / 2, h), (-h + w / 2, 0, w / 2, h),
+                           (0, h - w / 2, h - w, w / 2), (0, -h + w / 2, h - w, w / 2)):
+        boxes.append(((cx, cy, hb / 2), (hx, hy, hb / 2)))
+    if not hollow:
+        boxes.append(((0.0, 0.0, (PLUG_GAP + hb) / 2), (h - w, h - w, (hb - PLUG_GAP) / 2)))
     return boxes
+
+
+def block_inertia() -> np.ndarray:
+    """(3,) principal moments of inertia of either block (a uniform 4 cm cube of :data:`BLOCK_MASS`)."""
+    return np.full(3, BLOCK_MASS * (2 * BLOCK_HALF) ** 2 / 6)
+
 
 def block_spot(ep: StackLegoEpisode, k: int) -> np.ndarray:
     """World xy of block ``k``'s spot on the table."""
@@ -243,3 +258,15 @@ class StackLegoRules:
 
     def privileged_info(self) -> dict[str, Any]:
         return {"good": self.episode.good, "status": self.status.tolist(), "retried": self.retried}
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "good"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: a block set
+#: on the base is let go: it stays seated, or tips over
+EVIDENCE_WAYPOINT = "loosen grip on block"
+
+hidden_options, target_options = index_variable(HIDDEN_KEY, N_BLOCKS)

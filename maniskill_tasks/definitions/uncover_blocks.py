@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_COVERS = 3
 PITCH = 0.13  # cover centre-to-centre distance along y
@@ -23,7 +23,7 @@ COVER_HALF = (0.035, 0.035, 0.03)  # outer half sizes of a cover's body (x, y, z
 COVER_WALL = 0.004  # wall thickness (the top plate is as thick)
 KNOB_HALF = (0.014, 0.014, 0.015)  # the knob on top, what the gripper grasps
 KNOB_Z = 2 * COVER_HALF[2] + KNOB_HALF[2]  # knob centre above the rim
-BLOCK_HALF = 0.015  # the hidden red cube
+BLOCK_HALF = 0.02  # the hidden red cube (4 cm: ~12 px wide in the 128 px third view)
 ROW_X = 0.03  # nominal world x of the row
 JITTER = 0.02  # half-range of the row's uniform xy jitter
 LIFTED_Z = 0.05  # a cover counts as lifted (and the block under it as uncovered) once its rim is this high
@@ -216,3 +216,15 @@ class UncoverBlocksRules:
 
     def privileged_info(self) -> dict[str, Any]:
         return {"block": self.episode.block, "status": self.status.tolist(), "relifted": self.relifted}
+
+
+# ----------------------------------------------------------------------------- hiding and evidence
+#: the reset option that sets the hidden variable
+HIDDEN_KEY = "block"
+#: the hiding check is made at reset (``None``), not at a later stage of the expert's plan
+HIDING_STAGE = None
+#: the expert waypoint (label prefix) at whose end an attempt's outcome is in view: a cover is
+#: lifted: the block under it, or nothing
+EVIDENCE_WAYPOINT = "lift cover"
+
+hidden_options, target_options = index_variable(HIDDEN_KEY, N_COVERS)
