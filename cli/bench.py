@@ -8,7 +8,8 @@ from cli import RESUME_HINT
 
 
 @click.command()
-@click.option("--suite", default="memory-t", show_default=True, help="Benchmark suite.")
+@click.option("--suite", default="memory-t", show_default=True,
+              help="Benchmark suite: memory-t (Memory-T-Bench) or memory-manip (Memory-Manip-Bench).")
 @click.option("--preset", default="cpu", show_default=True, help="smoke, cpu or paper.")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder.")
 @click.option("--task", "tasks", multiple=True, help="Only these tasks (repeatable).")
@@ -23,7 +24,8 @@ from cli import RESUME_HINT
               help="Evaluation episodes per model (default: the preset's).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, help="Rollout processes.")
 @click.option("--obs-mode", default=None,
-              help="Observation mode of demos and evaluation (default: the preset's).")
+              help="Observation mode of demos and evaluation (default: the preset's; state for "
+                   "memory-manip).")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override an estimator hyperparameter (JSON value), e.g. --set "
                    "finetune_steps=8000; each method takes the ones it has. Use a fresh --out "
@@ -31,14 +33,16 @@ from cli import RESUME_HINT
 @click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="Collect DART-style demonstrations with this much noise on the executed "
                    "actions (a fraction of the action range; see camp-cli collect).")
+@click.option("--videos", "n_videos", type=click.IntRange(min=0), default=2, show_default=True,
+              help="Evaluation episodes recorded as videos per model.")
 @click.option("--table-only", is_flag=True,
               help="Only write the table from the evaluations already in --out (collect, train "
                    "and evaluate nothing): a long run's results so far.")
 @click.option("--quiet", is_flag=True)
 def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
           train_seeds: tuple, eval_episodes: int | None, workers: int | None,
-          obs_mode: str | None, overrides: tuple, action_noise: float, table_only: bool,
-          quiet: bool) -> None:
+          obs_mode: str | None, overrides: tuple, action_noise: float, n_videos: int,
+          table_only: bool, quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
     from camp.evaluation.bench import BenchConfig, run_bench
     from cli.train import _parse_overrides
@@ -48,7 +52,7 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
                       overrides=_parse_overrides(overrides), action_noise=action_noise,
-                      table_only=table_only)
+                      n_videos=n_videos, table_only=table_only)
     click.get_current_context().meta[RESUME_HINT] = "the same command resumes where this stopped"
     try:
         run_bench(cfg, progress=not quiet)

@@ -75,3 +75,27 @@ def test_noise_injected_setting_gets_its_own_files(tmp_path):
     assert evaluation["config"]["action_noise"] == 0.02
     assert summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]["train_seeds"] == [0]
     assert "--action-noise 0.02" in summary["command"] and summary["action_noise"] == 0.02
+
+
+def test_memory_manip_suite_runs_on_state_observations(tmp_path):
+    """The memory-manip suite: ManiSkill demos, training and evaluation end to end, on the state
+    observation by default (the presets' keypoints are Memory-T-Bench's), beside Table 2's numbers."""
+    pytest.importorskip("maniskill_tasks")
+    from camp.evaluation.bench import SUITES
+
+    import maniskill_tasks
+
+    assert SUITES["memory-manip"] == list(maniskill_tasks.TASK_IDS)
+    task = "MemoryManip/OpenDoor-v1"
+    cfg = BenchConfig(suite="memory-manip", preset="smoke", out=tmp_path, tasks=[task], methods=["dp"],
+                      n_demos=2, eval_episodes=1, train_seeds=[0], n_videos=0)
+    summary = run_bench(cfg, progress=False)
+    row = summary["tasks"][task]["dp"]
+    assert row["paper"] == 54.0 and row["eval_episodes_per_seed"] == 1 and 0 <= row["success_rate"] <= 1
+    assert summary["obs_mode"] == "state"
+    assert summary["command"].startswith("camp-cli bench --suite memory-manip --preset smoke")
+    assert summary["command"].endswith("--videos 0") and not (tmp_path / "videos").exists()
+    assert (tmp_path / "demos" / "MemoryManip_OpenDoor-v1__state__2.h5").exists()
+    evaluation = json.loads((tmp_path / "evals" / "MemoryManip_OpenDoor-v1__dp__2__s0.json").read_text())
+    assert evaluation["n_episodes"] == 1
+    assert "| MemoryManip/OpenDoor-v1 | " in (tmp_path / "summary.md").read_text()

@@ -11,6 +11,7 @@ machinery.
 from __future__ import annotations
 
 import json
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,16 @@ from camp.policies import check_methods, make_policy, method_params
 SUITES: dict[str, list[str]] = {
     "memory-t": ["MemoryT/PushT-v0", "MemoryT/MultiGoals-v0", "MemoryT/SwapDirect-v0",
                  "MemoryT/SwapShuffle-v0", "MemoryT/FindTrack-v0"],
+    # maniskill_tasks.TASK_IDS, spelled out: importing SAPIEN to list them would slow every bench
+    "memory-manip": ["MemoryManip/FindSoda-v1", "MemoryManip/OpenDoor-v1", "MemoryManip/BlockSwap-v1",
+                     "MemoryManip/UncoverBlocks-v1", "MemoryManip/ButtonLightbulb-v1",
+                     "MemoryManip/ProbeInsert-v1", "MemoryManip/StackLego-v1"],
 }
+
+#: A suite's default observation mode where the preset's does not apply: the presets' ``keypoints``
+#: is Memory-T-Bench's T corners; Memory-Manip-Bench's low-dimensional mode is ``state``
+#: (proprioception and the visible object poses, never the hidden variable).
+SUITE_OBS_MODE: dict[str, str] = {"memory-manip": "state"}
 
 #: The paper's success rates (%), 50 trials per task (Table 1 and the ablation table).
 PAPER_RESULTS: dict[str, dict[str, float]] = {
@@ -36,6 +46,14 @@ PAPER_RESULTS: dict[str, dict[str, float]] = {
     "MemoryT/SwapDirect-v0": {"dp": 74.0, "camp": 94.0},
     "MemoryT/SwapShuffle-v0": {"dp": 48.0, "camp": 92.0},
     "MemoryT/FindTrack-v0": {"dp": 62.0, "camp": 90.0},
+    # Table 2 (Memory-Manip-Bench; the paper's policies see images): averages ACT 17.1, DP 40.9, CAMP 64.3
+    "MemoryManip/BlockSwap-v1": {"act": 0.0, "dp": 18.0, "camp": 86.0},
+    "MemoryManip/ButtonLightbulb-v1": {"act": 26.0, "dp": 6.0, "camp": 36.0},
+    "MemoryManip/UncoverBlocks-v1": {"act": 8.0, "dp": 66.0, "camp": 90.0},
+    "MemoryManip/StackLego-v1": {"act": 40.0, "dp": 54.0, "camp": 72.0},
+    "MemoryManip/ProbeInsert-v1": {"act": 42.0, "dp": 40.0, "camp": 54.0},
+    "MemoryManip/FindSoda-v1": {"act": 4.0, "dp": 48.0, "camp": 62.0},
+    "MemoryManip/OpenDoor-v1": {"act": 0.0, "dp": 54.0, "camp": 50.0},
 }
 
 
@@ -90,11 +108,23 @@ class BenchConfig:
     # write the table from the evaluations already in ``out`` and run nothing (a long run's
     # results so far, or a table over tasks that have different numbers of seeds done)
     table_only: bool = False
+    # evaluation episodes recorded as videos per model (a ManiSkill frame costs ~0.2 s on a CPU)
+    n_videos: int = 2
 
 
 def _noise_tag(action_noise: float) -> str:
     """File-name part of a noise-injected setting (none for clean demonstrations)."""
     return f"__noise{action_noise:g}" if action_noise > 0 else ""
+
+
+def _obs_mode(cfg: BenchConfig) -> str:
+    """The observation mode of a run: the command's, else the suite's, else the preset's."""
+    return cfg.obs_mode or SUITE_OBS_MODE.get(cfg.suite, BENCH_PRESETS[cfg.preset].obs_mode)
+
+
+def _short_name(task: str) -> str:
+    """``MemoryManip/FindSoda-v1`` (or the folder tag ``MemoryManip_FindSoda-v1``) -> ``FindSoda``."""
+    return re.sub(r"-v\d+$", "", task.replace("_", "/").split("/")[-1])
 
 
 def _log(msg: str) -> None:
@@ -117,7 +147,7 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     seeds = cfg.train_seeds if cfg.train_seeds is not None else p.train_seeds
     episodes = cfg.eval_episodes or p.eval_episodes
     workers = cfg.workers or p.workers
-    obs_mode = cfg.obs_mode or p.obs_mode
+    obs_mode = _obs_mode(cfg)
     out = Path(cfg.out)
     for sub in ("demos", "models", "evals"):
         (out / sub).mkdir(parents=True, exist_ok=True)
@@ -153,7 +183,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                 res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
                                       obs_mode=obs_mode, exclude_seeds=demo_seeds,
                                       workers=workers, progress=progress,
-                                      video_dir=out / "videos" / name, n_videos=2)
+                                      video_dir=out / "videos" / name if cfg.n_videos else None,
+                                      n_videos=cfg.n_videos)
                 res.config["n_demos"] = n_demos
                 res.config["action_noise"] = cfg.action_noise
                 res.save(eval_path)
@@ -209,10 +240,12 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
             args += f" --obs-mode {cfg.obs_mode}"
         if cfg.action_noise > 0:
             args += f" --action-noise {cfg.action_noise:g}"
+        if cfg.n_videos != 2:
+            args += f" --videos {cfg.n_videos}"
         # JSON values, as --set parses them (a list must not carry spaces into the shell line)
         args += "".join(f" --set {k}={json.dumps(v, separators=(',', ':'))}"
                         for k, v in cfg.overrides.items())
-        summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
+        summary["obs_mode"] = _obs_mode(cfg)
         summary["overrides"] = dict(cfg.overrides)
         summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"
@@ -271,7 +304,7 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
         paper = [PAPER_RESULTS.get(t, {}).get(m, np.nan) for t in tasks]
         ax.scatter(pos, paper, marker="_", s=300, color="k", zorder=3,
                    label="paper" if i == 0 else None)
-    ax.set_xticks(x, [t.split("/")[-1].replace("-v0", "") for t in tasks])
+    ax.set_xticks(x, [_short_name(t) for t in tasks])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
     ax.legend(fontsize=8, ncols=len(methods) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.0),
@@ -306,7 +339,7 @@ def plot_training_curves(out: Path, path: Path) -> Path | None:
         ax.set_yscale("log")
         ax.set_xlabel("head step")
         ax.set_ylabel("diffusion loss")
-        ax.set_title(task.split("_")[-1].replace("-v0", ""), fontsize=10)
+        ax.set_title(_short_name(task), fontsize=10)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
