@@ -10,7 +10,11 @@ The policy library of the project:
 ``camp.nn``            network parts: U-Net, diffusion head, action memory, VQ, encoders
 ``camp.data``          the trajectory format, importers, normalization, training tensors
 ``camp.evaluation``    rollouts and success rates, demonstration collection, the bench, videos
-``camp.envs``          every task by its id; ``camp.kinematics``: the Panda's FK/IK
+``camp.envs``          every task by its id (the project's, stock ManiSkill 3 ids, Gymnasium
+                       ids); ``camp.kinematics``: the Panda's FK/IK
+``camp.maniskill``     stock ManiSkill tasks with their motion planner as expert, and the
+                       drop-in agent for ManiSkill's own evaluation loops
+``camp.distributed``   data-parallel training on several processes (torchrun)
 =====================  =====================================================================
 """
 
@@ -23,8 +27,8 @@ from camp import data  # noqa: E402,F401
 _LAZY = {"CAMP": "camp.policies.camp.policy", "DiffusionPolicy": "camp.policies.dp.policy",
          "PTP": "camp.policies.ptp.policy", "ACT": "camp.policies.act.policy",
          "NotFittedError": "camp.base", "RolloutPolicy": "camp.base", "load": "camp.base"}
-_SUBMODULES = ("base", "envs", "evaluation", "kinematics", "nn", "policies", "synthetic",
-               "train_state", "training")
+_SUBMODULES = ("base", "distributed", "envs", "evaluation", "kinematics", "maniskill", "nn",
+               "policies", "synthetic", "train_state", "training")
 
 
 def __getattr__(name: str):

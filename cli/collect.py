@@ -19,18 +19,29 @@ import click
 @click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="DART-style noise on the executed actions, as a fraction of the action range "
                    "(0.02 is ~10 px on Push-T); the expert's own actions are kept as labels.")
+@click.option("--control-mode", default=None,
+              help="ManiSkill control mode of a stock ManiSkill task (default pd_joint_pos, what "
+                   "its motion planner emits; pd_ee_pose works too).")
+@click.option("--max-steps", type=click.IntRange(min=1), default=None,
+              help="Episode limit instead of the task's default.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
-            max_attempts: int | None, action_noise: float, quiet: bool) -> None:
+            max_attempts: int | None, action_noise: float, control_mode: str | None,
+            max_steps: int | None, quiet: bool) -> None:
     """Collect expert demonstrations; only successful episodes are kept."""
     from camp.evaluation.demos import collect_demonstrations
 
     if not out.endswith(".h5"):
         raise click.BadParameter("must end in .h5 (a .json is written beside it)", param_hint="--out")
+    env_kwargs = {}
+    if control_mode is not None:
+        env_kwargs["control_mode"] = control_mode
+    if max_steps is not None:
+        env_kwargs["max_episode_steps"] = max_steps
     try:
         summary = collect_demonstrations(task_id, episodes, seed, out, obs_mode=obs_mode,
                                          max_attempts=max_attempts, progress=not quiet,
-                                         action_noise=action_noise)
+                                         action_noise=action_noise, env_kwargs=env_kwargs)
     except (ValueError, RuntimeError) as e:
         raise click.ClickException(str(e)) from e
     click.echo(f"wrote {summary.successes} episodes to {summary.path} "

@@ -39,10 +39,21 @@ def cli() -> None:
 
 
 @cli.command()
-def tasks() -> None:
+@click.option("--maniskill", is_flag=True,
+              help="List ManiSkill's own registered tasks instead (every one works with "
+                   "camp-cli; * marks those with a motion-planning expert for collect).")
+def tasks(maniskill: bool) -> None:
     """List the task ids of every benchmark installed here."""
-    from camp.envs import all_task_ids
+    from camp.envs import all_task_ids, is_project_task
 
+    if maniskill:
+        from camp.maniskill.stock import motion_planning_solutions, registered_ids
+
+        planned = motion_planning_solutions()
+        for task_id in registered_ids():
+            if not is_project_task(task_id):
+                click.echo(f"{task_id}{' *' if task_id in planned else ''}")
+        return
     for task_id in all_task_ids():
         click.echo(task_id)
 

@@ -69,7 +69,8 @@ class MemoryManipEnv(BaseEnv):
 
     def __init__(self, *args: Any, robot_uids: str = "panda_wristcam", robot_init_qpos_noise: float = ROBOT_QPOS_NOISE, **kwargs: Any):
         if kwargs.get("num_envs", 1) != 1:
-            raise ValueError("Memory-Manip-Bench tasks run one environment per process (num_envs=1, sim_backend='physx_cpu')")
+            raise ValueError("Memory-Manip-Bench tasks run one environment per process (num_envs=1, sim_backend='physx_cpu'); "
+                             "for several, a gymnasium vector env of single envs: camp.maniskill.make_cpu_vector_env(task_id, num_envs)")
         self.robot_init_qpos_noise = robot_init_qpos_noise
         # Rebuild the scene at every reset. PhysX keeps contact and solver caches across resets
         # that no state restore clears, so without this the same seed and actions give different

@@ -121,3 +121,38 @@ def test_bench_table_only_on_an_empty_folder_says_what_to_run(tmp_path):
     assert res.exit_code == 1
     assert "holds no evaluation" in res.output and "without --table-only" in res.output
     assert not list((tmp_path / "demos").iterdir())  # nothing was collected
+
+
+@pytest.fixture(scope="module")
+def dp_run(demos, tmp_path_factory):
+    model = tmp_path_factory.mktemp("dp")
+    res = CliRunner().invoke(cli, ["train", "--task", TASK, "--demos", str(demos), "--method",
+                                   "dp", "--preset", "smoke", "--run-dir", str(model), "--quiet"])
+    assert res.exit_code == 0, res.output
+    return model
+
+
+def test_eval_refuses_a_policy_of_another_task(dp_run):
+    """The checkpoint records its task: a policy of Multi-Goals is not run on Push-T (the shapes
+    match, so it would run) unless asked to."""
+    args = ["eval", "--task", "MemoryT/PushT-v0", "--policy", str(dp_run), "--episodes", "1",
+            "--max-steps", "3", "--quiet"]
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code != 0
+    assert "trained on MemoryT/MultiGoals-v0" in res.output and "--allow-other-task" in res.output
+    res = CliRunner().invoke(cli, args + ["--allow-other-task"])
+    assert res.exit_code == 0, res.output
+
+
+def test_eval_refuses_demos_of_another_task(dp_run, demos):
+    res = CliRunner().invoke(cli, ["eval", "--task", "MemoryT/PushT-v0", "--policy", str(dp_run),
+                                   "--demos", str(demos), "--allow-other-task", "--quiet"])
+    assert res.exit_code != 0 and "holds demonstrations of MemoryT/MultiGoals-v0" in res.output
+
+
+def test_set_with_an_unknown_name_lists_the_valid_ones(demos, tmp_path):
+    res = CliRunner().invoke(cli, ["train", "--task", TASK, "--demos", str(demos), "--method",
+                                   "dp", "--preset", "smoke", "--out", str(tmp_path), "--set",
+                                   "nosuch=1", "--quiet"])
+    assert res.exit_code == 1 and "Traceback" not in res.output
+    assert "no parameters ['nosuch']" in res.output and "finetune_steps" in res.output

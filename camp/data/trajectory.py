@@ -18,7 +18,10 @@ works on our 3D tasks and one loader serves every task:
     (``attempts``, ``successes``) and ``versions``.
 
 A plain array observation is loaded under the key ``"state"`` (2-D) or ``"pixels"`` (image), so
-that code downstream only ever sees dicts of named parts.
+that code downstream only ever sees dicts of named parts. Nested observation groups (ManiSkill's
+own files in an image mode: ``obs/agent/qpos``, ``obs/sensor_data/<camera>/rgb``, ...) are
+flattened into named parts by the rule of :mod:`camp.data.maniskill_obs`, the same one the envs
+and the drop-in agent apply to live observations.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ from typing import Any, Iterator, Mapping
 
 import h5py
 import numpy as np
+
+from camp.data.maniskill_obs import flatten_observation, is_nested
 
 FORMAT_NAME = "camp-trajectory"
 FORMAT_VERSION = 2
@@ -88,6 +93,12 @@ class Episode:
                 raise DatasetError(f"expert_actions has shape {self.expert_actions.shape}, "
                                    f"actions {self.actions.shape}: they must match")
         for key, value in self.obs.items():
+            if isinstance(value, Mapping):
+                raise DatasetError(
+                    f"observation '{key}' is a nested group ({key}/{'/'.join(list(value)[:3])}"
+                    f"...), not an array: flatten ManiSkill's nested observations into named "
+                    f"parts with camp.data.maniskill_obs.flatten_observation (load_dataset "
+                    f"does this for .h5 files)")
             if len(value) not in (t, t + 1):
                 raise DatasetError(
                     f"observation '{key}' has {len(value)} rows for {t} actions; "
@@ -283,9 +294,9 @@ class DatasetWriter:
 # reading
 
 
-def _obs_dict(node: Any) -> dict[str, np.ndarray]:
+def _obs_dict(node: Any, env_id: str | None = None) -> dict[str, np.ndarray]:
     if isinstance(node, dict):
-        return node
+        return flatten_observation(node, env_id) if is_nested(node) else node
     arr = np.asarray(node)
     return {"state" if arr.ndim == 2 else "pixels": arr}
 
@@ -357,8 +368,14 @@ def load_dataset(path: str | Path | Dataset, episodes: int | None = None,
                 raise DatasetError(f"{path}: the .json lists {name} but the .h5 has no such group "
                                    f"(the two files do not belong together, or the .h5 is truncated)")
             g = f[name]
+            if "obs" not in g or (isinstance(g["obs"], h5py.Group) and not len(g["obs"])):
+                raise DatasetError(
+                    f"{path}/{name} holds no observations (recorded with obs_mode='none', as "
+                    f"ManiSkill's motion planner does): record them by replaying it, e.g. "
+                    f"`python -m mani_skill.trajectory.replay_trajectory --traj-path {path} "
+                    f"-o state --save-traj`, and load the file that writes")
             try:
-                obs = _obs_dict(_read_tree(g["obs"]))
+                obs = _obs_dict(_read_tree(g["obs"]), meta["env_info"].get("env_id"))
                 if obs_keys is not None:
                     missing = [k for k in obs_keys if k not in obs]
                     if missing:

@@ -175,6 +175,11 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
     env_kwargs = dict(env_kwargs or {})
     env = (make_env or envs.make_env)(task_id, obs_mode=obs_mode, **env_kwargs)
     expert = envs.make_expert(env, task_id)
+    if action_noise > 0 and getattr(expert, "open_loop", False):
+        env.close()
+        raise ValueError(f"the expert of {task_id} ({type(expert).__name__}) replays a plan open "
+                         f"loop: it would not correct injected noise, so the demonstrations "
+                         f"would show no recoveries; collect with action_noise=0")
     max_attempts = max_attempts if max_attempts is not None else 2 * episodes + 20
     env_id, rec_kwargs, max_steps = _recording_info(env, task_id, obs_mode, env_kwargs)
     kept: list[int] = []

@@ -4,7 +4,11 @@ Evaluation seeds are disjoint from demonstration seeds by construction: demonstr
 collected from small seeds (``seed, seed + 1, ...``), evaluation starts at
 :data:`EVAL_SEED_OFFSET` ``+ seed``; pass ``exclude_seeds`` (the demo seeds) to have it checked.
 A policy is anything with ``reset()`` and ``act(obs) -> action``, or an estimator with
-``as_policy()``, or the path of a saved estimator (needed for rollouts in several processes).
+``as_policy()``, or the path of a saved estimator.
+
+Serial and parallel evaluation (``num_envs``) share the per-episode bookkeeping,
+:func:`rollout`: a parallel evaluation runs the same episodes, each in one of ``num_envs``
+processes, and gives the same :class:`EpisodeResult` s.
 """
 
 from __future__ import annotations
@@ -130,22 +134,12 @@ def rollout(policy: Any, env, seed: int, video: str | Path | None = None,
                          video=str(video) if video else None)
 
 
-def _worker(args: tuple) -> list[EpisodeResult]:
-    policy_path, env_id, obs_mode, env_kwargs, seeds, video_dir, n_videos, threads = args
-    import torch
-
-    torch.set_num_threads(threads)
-    policy = _as_rollout_policy(policy_path)
-    return _run_seeds(policy, env_id, obs_mode, env_kwargs, seeds, video_dir, n_videos, None)
-
-
-def _run_seeds(policy, env_id, obs_mode, env_kwargs, seeds, video_dir, n_videos, bar) -> list[EpisodeResult]:
-    env = envs.make_env(env_id, obs_mode=obs_mode, render_mode="rgb_array" if video_dir else None,
-                        **env_kwargs)
+def _run_seeds(policy, env_id, obs_mode, env_kwargs, jobs, video_dir, bar) -> list[EpisodeResult]:
+    """The episodes of ``jobs`` (``(seed, want_video)``) one after the other in one env."""
+    env = _make_eval_env(env_id, obs_mode, env_kwargs, video_dir)
     out = []
-    for seed, want_video in seeds:
-        video = Path(video_dir) / f"{env_id.replace('/', '_')}_seed{seed}.mp4" if want_video else None
-        out.append(rollout(policy, env, seed, video=video))
+    for job in jobs:
+        out.append(_run_job(policy, env, env_id, video_dir, job))
         if bar is not None:
             bar.update(1)
             bar.set_postfix(success=f"{sum(r.success for r in out)}/{len(out)}")
@@ -153,19 +147,111 @@ def _run_seeds(policy, env_id, obs_mode, env_kwargs, seeds, video_dir, n_videos,
     return out
 
 
+def _make_eval_env(env_id: str, obs_mode: str, env_kwargs: dict, video_dir: Any):
+    return envs.make_env(env_id, obs_mode=obs_mode,
+                         render_mode="rgb_array" if video_dir else None, **env_kwargs)
+
+
+def _run_job(policy, env, env_id: str, video_dir: Any, job: tuple[int, bool]) -> EpisodeResult:
+    seed, want_video = job
+    video = Path(video_dir) / f"{env_id.replace('/', '_')}_seed{seed}.mp4" if want_video else None
+    return rollout(policy, env, seed, video=video)
+
+
+# --- parallel evaluation: one env and one copy of the policy per process ----------------------
+_PROCESS: dict[str, Any] = {}
+
+
+def _process_init(policy: Any, env_id: str, obs_mode: str, env_kwargs: dict, video_dir: Any,
+                  threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)
+    _PROCESS.update(policy=_as_rollout_policy(policy), env_id=env_id, video_dir=video_dir,
+                    env=_make_eval_env(env_id, obs_mode, env_kwargs, video_dir))
+
+
+def _process_job(job: tuple[int, bool]) -> EpisodeResult:
+    p = _PROCESS
+    return _run_job(p["policy"], p["env"], p["env_id"], p["video_dir"], job)
+
+
+def _run_parallel(policy: Any, env_id: str, obs_mode: str, env_kwargs: dict, jobs: list,
+                  video_dir: Any, num_envs: int, threads: int, bar: Any) -> list[EpisodeResult]:
+    """The episodes of ``jobs`` on ``num_envs`` processes, each holding one env and its own
+    copy of the policy; an idle process takes the next seed (so a slow episode holds up no
+    other)."""
+    import pickle
+
+    if not isinstance(policy, (str, Path)):
+        try:  # the fitted estimator itself travels (it pickles without its inference caches)
+            pickle.dumps(policy)
+        except Exception as e:
+            raise ValueError(f"num_envs > 1 sends the policy to {num_envs} processes, and this "
+                             f"{type(policy).__name__} cannot be pickled ({e}): save it and pass "
+                             f"its folder") from e
+    else:
+        policy = str(policy)
+    ctx = mp.get_context("spawn")
+    out = []
+    with ctx.Pool(num_envs, initializer=_process_init,
+                  initargs=(policy, env_id, obs_mode, env_kwargs, video_dir, threads)) as pool:
+        for r in pool.imap_unordered(_process_job, jobs):
+            out.append(r)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(success=f"{sum(x.success for x in out)}/{len(out)}")
+    return sorted(out, key=lambda r: r.seed)
+
+
+def recorded_task(policy: Any) -> dict | None:
+    """What a policy's checkpoint records of the demonstrations it learned from:
+    ``{"env_id": ..., "env_kwargs": {...}}``, or None for a policy that records nothing."""
+    spec = None
+    if isinstance(policy, (str, Path)):
+        from camp.base import saved_folder
+
+        try:
+            spec = json.loads((saved_folder(policy) / "config.json").read_text())["spec"]
+        except (OSError, ValueError, KeyError):
+            return None
+    else:
+        est = getattr(policy, "estimator", policy)
+        spec = getattr(est, "spec_", None)
+    if not isinstance(spec, dict):
+        return None
+    return {"env_id": spec.get("env_id"), "env_kwargs": dict(spec.get("env_kwargs") or {})}
+
+
+def check_task(policy: Any, env_id: str, allow_other_task: bool = False) -> dict | None:
+    """Refuse a policy trained on another task than ``env_id`` (its checkpoint records the
+    task); returns what it records. A Memory-Manip task and its PyBullet twin count as one."""
+    rec = recorded_task(policy)
+    trained = rec["env_id"] if rec else None
+    if trained and not allow_other_task and not envs.same_task(trained, env_id):
+        raise ValueError(f"this policy was trained on {trained} (its checkpoint records the "
+                         f"task), not {env_id}: evaluate it on {trained}, or pass "
+                         f"--allow-other-task (allow_other_task=True) to run it anyway")
+    return rec
+
+
 def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
                     obs_mode: str = "state", env_kwargs: dict | None = None,
                     video_dir: str | Path | None = None, n_videos: int = 3, workers: int = 1,
                     exclude_seeds: Iterable[int] | None = None, progress: bool = True,
                     out: str | Path | None = None,
-                    max_episode_steps: int | None = None) -> EvalResult:
+                    max_episode_steps: int | None = None, num_envs: int = 1,
+                    allow_other_task: bool = False,
+                    threads_per_env: int | None = None) -> EvalResult:
     """Roll ``policy`` out on ``episodes`` evaluation seeds of ``env_id`` and score it.
 
     Parameters
     ----------
     policy
         A rollout policy (``reset``/``act``), an estimator with ``as_policy()``, or the folder of
-        a saved one (required for ``workers > 1``: each process loads its own copy).
+        a saved one. A policy whose checkpoint records its task is refused on another task
+        (``allow_other_task``); for a stock ManiSkill task its control mode is the one of its
+        demonstrations unless ``env_kwargs`` names one.
     seed
         Evaluation seeds are ``EVAL_SEED_OFFSET + seed + i``.
     exclude_seeds
@@ -173,13 +259,33 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
     video_dir, n_videos
         Write mp4s of the first ``n_videos`` episodes (a green border once solved, red at a
         failed end).
+    num_envs
+        Environments run in parallel, each in its own process with its own copy of the policy
+        (a saved folder is loaded there, an estimator is pickled). Every episode keeps its seed
+        and runs exactly as in the serial evaluation (batch-1 inference, the policy reset with
+        the episode seed), so the results are the same, episode for episode, for a
+        deterministic policy with the same number of torch threads (``threads_per_env``;
+        batching the envs into one policy call would not be: CPU kernels sum in another order
+        at another batch size, and rollouts amplify the last-bit differences).
     workers
-        Processes for rollouts; each gets ``cpu_count // workers`` torch threads.
+        The former name of ``num_envs`` (used when ``num_envs`` is 1).
+    threads_per_env
+        Torch threads in each process (default ``cpu_count // num_envs``, at least 1).
+    allow_other_task
+        Evaluate a policy whose checkpoint records another task.
     max_episode_steps
         Another episode limit than the task's registered one (an analysis: how many time-outs
         were slow successes, and how many turn into memory failures given more time).
     """
     env_kwargs = dict(env_kwargs or {})
+    rec = check_task(policy, env_id, allow_other_task)
+    if rec and envs.is_stock_maniskill(env_id) and "control_mode" not in env_kwargs:
+        mode = rec["env_kwargs"].get("control_mode")
+        if mode and envs.same_task(rec["env_id"], env_id):
+            env_kwargs["control_mode"] = mode  # the actions mean what they meant in the demos
+    num_envs = int(num_envs) if int(num_envs) > 1 else int(workers)
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
     if max_episode_steps is not None:
         if max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
@@ -191,27 +297,21 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
             raise ValueError(f"evaluation seeds {overlap[:5]} are demonstration seeds; choose another --seed")
     jobs = [(s, bool(video_dir) and i < n_videos) for i, s in enumerate(seeds)]
     t0 = time.time()
-    if workers > 1:
-        if not isinstance(policy, (str, Path)):
-            raise ValueError("workers > 1 needs the policy's saved folder (each process loads it)")
-        threads = max(1, (os.cpu_count() or 1) // workers)
-        chunks = [jobs[i::workers] for i in range(workers)]
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(workers) as pool:
-            parts = pool.map(_worker, [(str(policy), env_id, obs_mode, env_kwargs, c, video_dir,
-                                        n_videos, threads) for c in chunks])
-        results = sorted((r for p in parts for r in p), key=lambda r: r.seed)
+    bar = tqdm(total=episodes, desc=f"eval {env_id}", unit="ep", disable=not progress)
+    if num_envs > 1:
+        threads = threads_per_env or max(1, (os.cpu_count() or 1) // num_envs)
+        results = _run_parallel(policy, env_id, obs_mode, env_kwargs, jobs, video_dir,
+                                num_envs, threads, bar)
     else:
-        rollout_policy = _as_rollout_policy(policy)
-        bar = tqdm(total=episodes, desc=f"eval {env_id}", unit="ep", disable=not progress)
-        results = _run_seeds(rollout_policy, env_id, obs_mode, env_kwargs, jobs, video_dir,
-                             n_videos, bar)
-        bar.close()
+        results = _run_seeds(_as_rollout_policy(policy), env_id, obs_mode, env_kwargs, jobs,
+                             video_dir, bar)
+    bar.close()
     n_success = sum(r.success for r in results)
     config = {"env_id": env_id, "episodes": episodes, "seed": seed, "obs_mode": obs_mode,
               "env_kwargs": env_kwargs, "eval_seeds": [seeds[0], seeds[-1]] if seeds else [],
               "policy": str(policy) if isinstance(policy, (str, Path)) else type(policy).__name__,
-              "workers": workers, "wall_s": round(time.time() - t0, 1), "versions": versions()}
+              "num_envs": num_envs, "wall_s": round(time.time() - t0, 1),
+              "versions": versions()}
     result = EvalResult(env_id=env_id, success_rate=n_success / max(len(results), 1),
                         ci95=wilson_interval(n_success, len(results)),
                         mean_steps=float(np.mean([r.steps for r in results])) if results else 0.0,

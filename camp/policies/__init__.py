@@ -68,7 +68,9 @@ def method_class(method: str) -> type:
 
 
 def make_policy(method: str, **params: Any) -> Any:
-    """The unfitted estimator of a method name, with ``params`` on top of the variant's."""
+    """The unfitted estimator of a method name, with ``params`` on top of the variant's.
+
+    An unknown parameter name raises ``ValueError`` listing the valid ones."""
     cls = method_class(method)
     unknown = sorted(set(params) - set(cls._param_names()))
     if unknown:
