@@ -62,10 +62,13 @@ class NotFittedError(ValueError, AttributeError):
 
 
 def resolve_device(device: str | torch.device) -> torch.device:
-    """``"auto"``: CUDA when present, else CPU; anything else is passed to ``torch.device``."""
+    """``"auto"``: CUDA when present, else CPU; anything else is passed to ``torch.device``.
+    Under torchrun, ``cuda`` is this process's GPU (``cuda:LOCAL_RANK``)."""
+    from camp.distributed import local_device
+
     if str(device) == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(device)
+        return local_device(torch.device("cuda" if torch.cuda.is_available() else "cpu"))
+    return local_device(torch.device(device))
 
 
 def resolve(presets: Mapping[str, dict[str, Any]], preset: str, overrides: dict[str, Any]
@@ -274,24 +277,32 @@ class BasePolicy:
         -------
         self
         """
+        from camp import distributed
+
+        distributed.setup(resolve_device(self.device))  # a no-op unless torchrun started us
         cfg, spec, normalizer, net, data = self._prepare(dataset)
         device = resolve_device(self.device)
         rdir = Path(run_dir) if run_dir is not None else None
+        main = distributed.is_main()  # only rank 0 of a multi-process fit writes the run folder
         state = None
         if rdir is not None:  # before anything is written there: a refused state loses nothing
             state = TrainState(rdir, fingerprint(self._method, int(self.seed), jsonable(cfg),
                                                  jsonable(spec), data.actions),
-                               every_s=60.0 * float(save_every_minutes))
+                               every_s=60.0 * float(save_every_minutes), writer=main,
+                               rank=distributed.rank())
             state.load()
         history: list[dict] = []
-        logger = MetricLogger(rdir, history)
-        if rdir is not None:
+        logger = MetricLogger(rdir if main else None, history)
+        if rdir is not None and main:
             (rdir / "config.json").write_text(json.dumps(jsonable(self._record(cfg, spec)),
                                                          indent=2))
         with state if state is not None else contextlib.nullcontext(), \
-                contextlib.closing(logger):
-            trainer = self._trainer(net, data, cfg, int(self.seed), logger, bool(self.verbose),
-                                    state)
+                contextlib.closing(logger), distributed.data_parallel(state):
+            # with several processes: this one's share of each batch and its own data stream
+            trainer = self._trainer(net, data,
+                                    distributed.split_batches(cfg, distributed.world_size()),
+                                    distributed.stream_seed(int(self.seed)), logger,
+                                    bool(self.verbose) and main, state)
             raw_state, summary, steps = self._train(trainer)
             logger.log("summary", steps, {f"summary/{k}": v for k, v in summary.items()})
         net.eval()
@@ -303,10 +314,11 @@ class BasePolicy:
         self.history_ = {"metrics": history, "summary": summary}
         self.device_ = device
         self._init_inference()
-        if self.verbose:
+        if self.verbose and main:
             self._report(summary)
         if rdir is not None:
-            self.save(rdir / "checkpoint")
+            if main:
+                self.save(rdir / "checkpoint")
             self.run_dir_ = rdir
             state.remove()
             if state.stop_requested:  # asked to stop after the last step: the fit is saved

@@ -8,6 +8,9 @@ it and continues from that step. Everything the next steps depend on is in it (w
 and schedule, EMA, the numpy and torch random streams, the running log means and the metrics so
 far), so the resumed fit ends with the same weights, bit for bit, as an uninterrupted one on the
 same machine.
+
+With several processes (:mod:`camp.distributed`) only rank 0 writes (``writer``); every rank
+reads the state to resume, and ranks > 0 derive their own random streams from it.
 """
 
 from __future__ import annotations
@@ -46,13 +49,24 @@ class TrainState:
         :func:`fingerprint` of this fit; a saved state with another one is refused.
     every_s
         Seconds between periodic saves.
+    writer
+        Whether this process writes the state (rank 0 of a multi-process fit; the others only
+        read it to resume).
+    rank
+        This process's rank: ranks > 0 resume with streams derived from the saved ones.
     """
 
-    def __init__(self, run_dir: Path, fingerprint: str, every_s: float = 300.0) -> None:
+    def __init__(self, run_dir: Path, fingerprint: str, every_s: float = 300.0,
+                 writer: bool = True, rank: int = 0) -> None:
         self.path = Path(run_dir) / FILE_NAME
+        self.writer, self.rank = bool(writer), int(rank)
         self.fingerprint = fingerprint
         self.every_s = float(every_s)
         self.stop_requested = False
+        # a multi-process fit acts on a stop only once every process knows of it
+        # (camp.distributed combines ``stop_asked`` at each step into ``stop_requested``)
+        self.stop_asked = False
+        self.collective_stop = False
         self._last_save = time.monotonic()
         self._old_handlers: dict[int, Any] = {}
         self.loaded: dict[str, Any] | None = None
@@ -76,6 +90,10 @@ class TrainState:
                              f"seed, hyperparameters or demonstrations differ): rerun that "
                              f"setting to finish it, use another run folder, or delete "
                              f"{FILE_NAME} to start over")
+        if self.rank:
+            from camp.distributed import rank_streams
+
+            state = rank_streams(state, self.rank)
         self.loaded = state
         return state
 
@@ -97,11 +115,12 @@ class TrainState:
 
     def save(self, stage: str, step: int, parts: dict[str, Any]) -> None:
         """Write the state atomically (a crash while writing leaves the previous one)."""
-        state = {"version": STATE_VERSION, "fingerprint": self.fingerprint, "stage": stage,
-                 "step": int(step), "saved_at": time.time(), **parts}
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, self.path)
+        if self.writer:
+            state = {"version": STATE_VERSION, "fingerprint": self.fingerprint, "stage": stage,
+                     "step": int(step), "saved_at": time.time(), **parts}
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            torch.save(state, tmp)
+            os.replace(tmp, self.path)
         self._last_save = time.monotonic()
         if self.stop_requested:
             raise KeyboardInterrupt(f"training interrupted at {stage} step {step}; its state is "
@@ -110,13 +129,16 @@ class TrainState:
 
     def remove(self) -> None:
         """Forget the state once the fit has finished (its checkpoint is the result)."""
-        self.path.unlink(missing_ok=True)
+        if self.writer:
+            self.path.unlink(missing_ok=True)
 
     # --- interruption --------------------------------------------------------------------------
     def _request_stop(self, signum: int, frame: Any) -> None:
-        if self.stop_requested:  # a second Ctrl-C stops at once
+        if self.stop_asked:  # a second Ctrl-C stops at once
             raise KeyboardInterrupt
-        self.stop_requested = True
+        self.stop_asked = True
+        if not self.collective_stop:
+            self.stop_requested = True
 
     def __enter__(self) -> "TrainState":
         """Ctrl-C and SIGTERM finish the current step, save, then raise KeyboardInterrupt."""

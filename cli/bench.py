@@ -38,24 +38,48 @@ from cli import RESUME_HINT
 @click.option("--table-only", is_flag=True,
               help="Only write the table from the evaluations already in --out (collect, train "
                    "and evaluate nothing): a long run's results so far.")
+@click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Run the (task, method, seed) jobs on this many local worker processes (one "
+                   "OpenMP thread each), then write the table.")
+@click.option("--shard", default=None, metavar="I/N",
+              help="Be worker I of N (0-based): run the jobs j with j %% N == I, e.g. one per "
+                   "machine sharing --out; then `--table-only` writes the table from what "
+                   "they wrote.")
 @click.option("--quiet", is_flag=True)
 def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
           train_seeds: tuple, eval_episodes: int | None, workers: int | None,
           obs_mode: str | None, overrides: tuple, action_noise: float, n_videos: int,
-          table_only: bool, quiet: bool) -> None:
+          table_only: bool, jobs: int, shard: str | None, quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
-    from camp.evaluation.bench import BenchConfig, run_bench
+    from camp.evaluation.bench import BenchConfig, run_bench, run_sharded
     from cli.train import _parse_overrides
+
+    part = None
+    if shard is not None:
+        try:
+            i, n = (int(x) for x in shard.split("/"))
+        except ValueError:
+            raise click.BadParameter(f"{shard!r} is not I/N (e.g. 0/4)", param_hint="--shard")
+        if not 0 <= i < n:
+            raise click.BadParameter(f"I must be in [0, {n - 1}]", param_hint="--shard")
+        part = (i, n)
+    if part is not None and jobs > 1:
+        raise click.UsageError("--shard makes this process one worker; --jobs starts workers: "
+                               "pass one of them")
 
     cfg = BenchConfig(suite=suite, preset=preset, out=out, tasks=list(tasks),
                       methods=list(methods) or ["camp", "dp"], n_demos=n_demos,
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
                       overrides=_parse_overrides(overrides), action_noise=action_noise,
-                      n_videos=n_videos, table_only=table_only)
+                      n_videos=n_videos, table_only=table_only, shard=part)
     click.get_current_context().meta[RESUME_HINT] = "the same command resumes where this stopped"
     try:
-        run_bench(cfg, progress=not quiet)
-    except ValueError as e:
+        if jobs > 1 and not table_only:
+            run_sharded(cfg, jobs, progress=not quiet)
+        else:
+            run_bench(cfg, progress=not quiet)
+    except (ValueError, RuntimeError) as e:
         raise click.ClickException(str(e)) from e
-    click.echo((click.open_file(f"{out}/summary.md").read()))
+    if part is None:
+        click.echo((click.open_file(f"{out}/summary.md").read()))

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 from pathlib import Path
 
 import click
@@ -43,13 +45,18 @@ def _parse_overrides(pairs: tuple[str, ...]) -> dict:
 @click.option("--device", default="auto", show_default=True, help="auto, cpu, cuda, ...")
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override a hyperparameter (JSON value), e.g. --set finetune_steps=500.")
+@click.option("--num-processes", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Data-parallel training on this many processes (torchrun; one GPU each "
+                   "with CUDA): the batch is split between them, gradients are averaged, rank "
+                   "0 writes the run folder.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def train(task: str, demos: str, method: str, preset: str, out: str | None, run_dir: str | None,
-          seed: int, device: str, overrides: tuple[str, ...], quiet: bool) -> None:
+          seed: int, device: str, overrides: tuple[str, ...], num_processes: int,
+          quiet: bool) -> None:
     """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/.
 
     The training state is saved in the run folder every few minutes and when stopped; the same
-    command with ``--run-dir`` set to that folder resumes it.
+    command with ``--run-dir`` set to that folder resumes it (with any --num-processes).
     """
     from camp.data import load_dataset
     from camp.policies import METHODS, make_policy
@@ -67,8 +74,33 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
     if (out is None) == (run_dir is None):
         raise click.UsageError("pass --out (a new run folder in it) or --run-dir (that folder)")
     folder = Path(run_dir) if run_dir is not None else Path(out) / run_name(task, method, seed)
-    click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
     click.get_current_context().meta[RESUME_HINT] = \
         f"resume: the same command with --run-dir {folder}"
+    if num_processes > 1 and "LOCAL_RANK" not in os.environ:
+        _launch(num_processes, folder, task, demos, method, preset, seed, device, overrides,
+                quiet)
+        return
+    main = os.environ.get("RANK", "0") == "0"  # under torchrun, rank 0 speaks
+    if main:
+        click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
     est.fit(dataset, run_dir=folder)
-    click.echo(f"saved {folder / 'checkpoint'}")
+    if main:
+        click.echo(f"saved {folder / 'checkpoint'}")
+
+
+def _launch(n: int, folder: Path, task: str, demos: str, method: str, preset: str, seed: int,
+            device: str, overrides: tuple[str, ...], quiet: bool) -> None:
+    """Run this training on ``n`` processes under torchrun, all in the one run folder."""
+    from camp.distributed import launch_command
+
+    args = ["train", "--task", task, "--demos", str(demos), "--method", method, "--preset",
+            preset, "--run-dir", str(folder), "--seed", str(seed), "--device", device]
+    for pair in overrides:
+        args += ["--set", pair]
+    if quiet:
+        args.append("--quiet")
+    click.echo(f"training {method} ({preset}) on {n} processes (torchrun) -> {folder}")
+    rc = subprocess.call(launch_command(n, args))
+    if rc != 0:
+        raise click.ClickException(f"the {n}-process training exited with status {rc}; "
+                                   f"resume: the same command with --run-dir {folder}")

@@ -99,3 +99,25 @@ def test_memory_manip_suite_runs_on_state_observations(tmp_path):
     evaluation = json.loads((tmp_path / "evals" / "MemoryManip_OpenDoor-v1__dp__2__s0.json").read_text())
     assert evaluation["n_episodes"] == 1
     assert "| MemoryManip/OpenDoor-v1 | " in (tmp_path / "summary.md").read_text()
+
+
+def test_workers_split_the_jobs_and_the_table_gathers_them(tmp_path, capsys):
+    """Two workers (--shard 0/2, 1/2) share one run folder: each runs its own (method, seed)
+    jobs, the demonstrations are collected once per worker that needs them and land whole, and
+    --table-only writes the table from what both wrote."""
+    cfg = BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
+                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0, 1],
+                      obs_mode="keypoints", overrides={"finetune_steps": 10, "warmup_steps": 10})
+    name = "MemoryT_MultiGoals-v0__dp__2__s{}"
+    run_bench(dataclasses.replace(cfg, shard=(0, 2)), progress=False)
+    assert (tmp_path / "evals" / f"{name.format(0)}.json").exists()
+    assert not (tmp_path / "models" / name.format(1)).exists()
+    assert not (tmp_path / "summary.md").exists()  # a worker leaves the table to --table-only
+    demos = sorted(p.name for p in (tmp_path / "demos").iterdir())
+    assert demos == ["MemoryT_MultiGoals-v0__keypoints__2.h5", "MemoryT_MultiGoals-v0__keypoints__2.json"]
+    run_bench(dataclasses.replace(cfg, shard=(1, 2)), progress=False)
+    assert "demonstrations exist" in capsys.readouterr().out
+    summary = run_bench(dataclasses.replace(cfg, table_only=True), progress=False)
+    assert summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]["train_seeds"] == [0, 1]
+    with pytest.raises(ValueError, match="worker index"):
+        run_bench(dataclasses.replace(cfg, shard=(2, 2)), progress=False)

@@ -6,6 +6,14 @@ an interrupted run picks up where it stopped: a step whose output exists is not 
 JSON). Methods are names in :data:`camp.policies.METHODS`, each a policy class and the
 hyperparameters that make it that variant, so ablations and data-scaling runs use the same
 machinery.
+
+Several workers. The (task, method, seed) jobs are independent: ``shard=(i, n)`` runs the jobs
+``j`` with ``j % n == i`` of the grid (in its order), so ``n`` workers, on one machine or on
+several sharing the run folder, split the grid between them; ``run_sharded`` starts ``n`` local
+workers and writes the table when they are done, and ``table_only`` writes it from whatever the
+workers wrote so far. Demonstrations a task's jobs share are collected by every worker that
+needs them and does not find them (collection is deterministic) into a file of its own, moved into
+place whole, so that no worker reads a half-written file.
 """
 
 from __future__ import annotations
@@ -110,6 +118,8 @@ class BenchConfig:
     table_only: bool = False
     # evaluation episodes recorded as videos per model (a ManiSkill frame costs ~0.2 s on a CPU)
     n_videos: int = 2
+    # (i, n): run only the jobs j of the grid with j % n == i (one of n workers)
+    shard: tuple[int, int] | None = None
 
 
 def _noise_tag(action_noise: float) -> str:
@@ -152,48 +162,131 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     for sub in ("demos", "models", "evals"):
         (out / sub).mkdir(parents=True, exist_ok=True)
 
+    if cfg.shard is not None and not 0 <= cfg.shard[0] < cfg.shard[1]:
+        raise ValueError(f"shard {cfg.shard[0]}/{cfg.shard[1]}: the worker index must be in "
+                         f"[0, {cfg.shard[1] - 1}]")
+    job = -1
     for task in ([] if cfg.table_only else tasks):
         tag = task.replace("/", "_")
         noise_tag = _noise_tag(cfg.action_noise)
+        grid = [(method, seed) for method in cfg.methods for seed in seeds]
+        mine = [(m, s) for j, (m, s) in enumerate(grid, start=job + 1)
+                if cfg.shard is None or j % cfg.shard[1] == cfg.shard[0]]
+        job += len(grid)
+        if not mine:
+            continue
         demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
         if json_path_for(demos).exists():
             _log(f"{task}: demonstrations exist ({demos})")
         else:
             _log(f"{task}: collecting {n_demos} demonstrations")
-            collect_demonstrations(task, n_demos, DEMO_SEED, demos, obs_mode=obs_mode,
-                                   progress=progress, action_noise=cfg.action_noise)
+            _collect_whole(demos, lambda path: collect_demonstrations(
+                task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
+                action_noise=cfg.action_noise))
         demo_seeds = [ep.seed for ep in load_dataset(demos)]
-        for method in cfg.methods:
-            for seed in seeds:
-                name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
-                model_dir = out / "models" / name
-                if (model_dir / "config.json").exists():
-                    _log(f"{name}: trained model exists")
-                else:
-                    _log(f"{name}: training ({cfg.preset})")
-                    est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
-                                      **method_params(method, cfg.overrides))
-                    est.fit(str(demos), run_dir=str(out / "runs" / name))
-                    est.save(str(model_dir))
-                eval_path = out / "evals" / f"{name}.json"
-                if eval_path.exists():
-                    _log(f"{name}: evaluation exists")
-                    continue
-                _log(f"{name}: evaluating on {episodes} episodes")
-                res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
-                                      obs_mode=obs_mode, exclude_seeds=demo_seeds,
-                                      workers=workers, progress=progress,
-                                      video_dir=out / "videos" / name if cfg.n_videos else None,
-                                      n_videos=cfg.n_videos)
-                res.config["n_demos"] = n_demos
-                res.config["action_noise"] = cfg.action_noise
-                res.save(eval_path)
-                _log(f"{name}: success {100 * res.success_rate:.0f}%")
+        for method, seed in mine:
+            name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
+            model_dir = out / "models" / name
+            if (model_dir / "config.json").exists():
+                _log(f"{name}: trained model exists")
+            else:
+                _log(f"{name}: training ({cfg.preset})")
+                est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
+                                  **method_params(method, cfg.overrides))
+                est.fit(str(demos), run_dir=str(out / "runs" / name))
+                est.save(str(model_dir))
+            eval_path = out / "evals" / f"{name}.json"
+            if eval_path.exists():
+                _log(f"{name}: evaluation exists")
+                continue
+            _log(f"{name}: evaluating on {episodes} episodes")
+            res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
+                                  obs_mode=obs_mode, exclude_seeds=demo_seeds,
+                                  workers=workers, progress=progress,
+                                  video_dir=out / "videos" / name if cfg.n_videos else None,
+                                  n_videos=cfg.n_videos)
+            res.config["n_demos"] = n_demos
+            res.config["action_noise"] = cfg.action_noise
+            res.save(eval_path)
+            _log(f"{name}: success {100 * res.success_rate:.0f}%")
+    if cfg.shard is not None:  # the table is written once, from every worker's results
+        _log(f"worker {cfg.shard[0]}/{cfg.shard[1]} done; the table: camp-cli bench "
+             f"{' '.join(command_args(cfg))} --table-only")
+        return {"tasks": {}}
     summary = summarize(out, tasks, cfg.methods, seeds, n_demos, cfg)
     if cfg.table_only and not any(summary["tasks"].values()):
         raise ValueError(f"{out / 'evals'} holds no evaluation of this setting (methods "
                          f"{cfg.methods}, {n_demos} demos, seeds {seeds}); run the same command "
                          "without --table-only to produce them")
+    return summary
+
+
+def _collect_whole(demos: Path, collect: Any) -> None:
+    """Collect into a file of this process's own, then move it into place (the ``.h5`` first,
+    then the ``.json`` that marks it complete)."""
+    import os
+
+    tmp = demos.with_name(f".{demos.stem}.{os.getpid()}.h5")
+    collect(tmp)
+    os.replace(tmp, demos)
+    os.replace(json_path_for(tmp), json_path_for(demos))
+
+
+def command_args(cfg: BenchConfig) -> list[str]:
+    """The ``camp-cli bench`` arguments of ``cfg`` (without ``--table-only`` and ``--shard``)."""
+    args = ["--suite", cfg.suite, "--preset", cfg.preset, "--out", str(cfg.out)]
+    for t in cfg.tasks:
+        args += ["--task", t]
+    if cfg.methods != ["camp", "dp"]:
+        for m in cfg.methods:
+            args += ["--method", m]
+    if cfg.n_demos:
+        args += ["--demos", str(cfg.n_demos)]
+    if cfg.train_seeds is not None:
+        for s in cfg.train_seeds:
+            args += ["--train-seed", str(s)]
+    if cfg.eval_episodes:
+        args += ["--episodes", str(cfg.eval_episodes)]
+    if cfg.obs_mode:
+        args += ["--obs-mode", cfg.obs_mode]
+    if cfg.workers:
+        args += ["--workers", str(cfg.workers)]
+    if cfg.action_noise > 0:
+        args += ["--action-noise", f"{cfg.action_noise:g}"]
+    if cfg.n_videos != 2:
+        args += ["--videos", str(cfg.n_videos)]
+    # JSON values, as --set parses them (a list must not carry spaces into the shell line)
+    for k, v in cfg.overrides.items():
+        args += ["--set", f"{k}={json.dumps(v, separators=(',', ':'))}"]
+    return args
+
+
+def run_sharded(cfg: BenchConfig, n: int, progress: bool = False) -> dict:
+    """Run the bench on ``n`` local worker processes (``camp-cli bench ... --shard i/n``, one
+    OpenMP thread each), then write the table from what they wrote."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+    Path(cfg.out).mkdir(parents=True, exist_ok=True)
+    procs = []
+    for i in range(n):
+        log = open(Path(cfg.out) / f"worker{i}.log", "a")
+        cmd = [sys.executable, "-m", "cli.main", "bench", *command_args(cfg),
+               "--shard", f"{i}/{n}", *([] if progress else ["--quiet"])]
+        procs.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
+        _log(f"worker {i}/{n} started (log: {log.name})")
+    failed = []
+    for i, (p, log) in enumerate(procs):
+        if p.wait() != 0:
+            failed.append(i)
+        log.close()
+    summary = run_bench(BenchConfig(**{**cfg.__dict__, "table_only": True, "shard": None}),
+                        progress=False) if len(failed) < n else None
+    if failed:
+        raise RuntimeError(f"bench workers {failed} of {n} failed (see {cfg.out}/worker<i>.log); "
+                           f"the table holds what the others finished; the same command resumes")
     return summary
 
 
@@ -226,26 +319,8 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                            "paper": PAPER_RESULTS.get(task, {}).get(method)}
         summary["tasks"][task] = row
     if cfg is not None:
-        args = f"--suite {cfg.suite} --preset {cfg.preset} --out {cfg.out}"
-        args += "".join(f" --task {t}" for t in cfg.tasks)
-        if cfg.methods != ["camp", "dp"]:
-            args += "".join(f" --method {m}" for m in cfg.methods)
-        if cfg.n_demos:
-            args += f" --demos {cfg.n_demos}"
-        if cfg.train_seeds is not None:
-            args += "".join(f" --train-seed {s}" for s in cfg.train_seeds)
-        if cfg.eval_episodes:
-            args += f" --episodes {cfg.eval_episodes}"
-        if cfg.obs_mode:
-            args += f" --obs-mode {cfg.obs_mode}"
-        if cfg.action_noise > 0:
-            args += f" --action-noise {cfg.action_noise:g}"
-        if cfg.n_videos != 2:
-            args += f" --videos {cfg.n_videos}"
-        # JSON values, as --set parses them (a list must not carry spaces into the shell line)
-        args += "".join(f" --set {k}={json.dumps(v, separators=(',', ':'))}"
-                        for k, v in cfg.overrides.items())
-        summary["obs_mode"] = _obs_mode(cfg)
+        args = " ".join(command_args(cfg))
+        summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
         summary["overrides"] = dict(cfg.overrides)
         summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"

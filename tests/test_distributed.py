@@ -1,0 +1,90 @@
+"""Data-parallel training on 2 CPU processes (torchrun, gloo): it completes, rank 0 alone writes,
+the processes keep the same weights, and the loss falls as in one process."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from camp import distributed
+from camp.data import DatasetWriter
+from camp.synthetic import cue_dataset
+from cli.main import cli
+
+pytestmark = pytest.mark.skipif(not torch.distributed.is_available(),
+                                reason="torch.distributed is not built in")
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cue") / "cue.h5"
+    with DatasetWriter(path, "Synthetic/Cue-v0", {"length": 16}, 16) as w:
+        for i, ep in enumerate(cue_dataset(40, length=16, seed=0)):
+            w.add_episode(ep.obs, ep.actions, seed=i)
+    return path
+
+
+def _losses(run: Path) -> list[float]:
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return [r["train/loss_dp"] for r in rows if "train/loss_dp" in r]
+
+
+def test_two_process_training_saves_once_and_learns_like_one(demos, tmp_path):
+    args = ["train", "--task", "Synthetic/Cue-v0", "--demos", str(demos), "--method", "camp",
+            "--preset", "smoke", "--set", "warmup_steps=100", "--set", "finetune_steps=100",
+            "--quiet"]
+    one, two = tmp_path / "one", tmp_path / "two"
+    res = CliRunner().invoke(cli, args + ["--run-dir", str(one)])
+    assert res.exit_code == 0, res.output
+    res = subprocess.run([sys.executable, "-m", "cli.main", *args, "--run-dir", str(two),
+                          "--num-processes", "2"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "on 2 processes" in res.stdout
+    assert sorted(p.name for p in two.iterdir()) == ["checkpoint", "config.json", "metrics.jsonl"]
+    assert not (two / "train_state.pt").exists()
+    l1, l2 = _losses(one), _losses(two)
+    assert len(l2) == len(l1)  # one log line per interval: rank 0 alone logs
+    assert l2[-1] < 0.3 * l2[0] and l1[-1] < 0.3 * l1[0]  # both learn
+    assert 0.5 < np.mean(l2[-5:]) / np.mean(l1[-5:]) < 2.0  # ... about as well
+    assert l2 != l1  # and the second process did contribute other samples
+
+
+def test_processes_keep_the_same_weights(demos, tmp_path):
+    out = tmp_path / "ranks"
+    out.mkdir()
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
+           str(ROOT / "tests" / "distributed_worker.py"), str(demos), str(tmp_path / "run"),
+           str(out)]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert res.returncode == 0, res.stdout + res.stderr
+    r0, r1 = (json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1))
+    assert r0["world"] == r1["world"] == 2
+    assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]  # averaged gradients, one model
+    assert r0["seed_after_fit"] == r1["seed_after_fit"] == 0  # the stream swap is undone
+    assert (tmp_path / "run" / "checkpoint" / "meta.json").exists()
+
+
+def test_batches_split_and_streams_derive_per_rank():
+    cfg = {"batch_size": 64, "memory_batch_size": 16, "lr": 1e-3}
+    assert distributed.split_batches(cfg, 2) == {"batch_size": 32, "memory_batch_size": 8,
+                                                 "lr": 1e-3}
+    with pytest.raises(ValueError, match="multiple of 3"):
+        distributed.split_batches(cfg, 3)
+    saved = {"rng": np.random.default_rng(5).bit_generator.state,
+             "gen": torch.Generator().manual_seed(5).get_state(), "step": 7}
+    assert distributed.rank_streams(saved, 0) is saved
+    r1, r2 = distributed.rank_streams(saved, 1), distributed.rank_streams(saved, 2)
+    assert r1["step"] == 7 and r1["rng"] != saved["rng"] and r1["rng"] != r2["rng"]
+    assert not torch.equal(r1["gen"], saved["gen"])
+    assert distributed.rank_streams(saved, 1)["rng"] == r1["rng"]  # derived, not random
