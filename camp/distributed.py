@@ -25,7 +25,8 @@ What a fit does when ``torchrun`` started it (``WORLD_SIZE`` > 1, see
   ``batch_size / N`` of them per step (every ``*batch_size`` setting is split), so a step sees
   the global batch of a single-process step;
 * gradients are averaged over the processes before each optimizer step, so all processes keep
-  the same weights;
+  the same weights (a trainer that clips gradients, ACT's, clips each process's share before
+  the average);
 * a stop (Ctrl-C, SIGTERM) asked on any process stops all of them after the same step;
 * only rank 0 writes the run folder (config, metrics, ``train_state.pt``, the checkpoint); a
   resumed run reads rank 0's state on every process, and ranks > 0 derive fresh streams from
