@@ -93,9 +93,15 @@ def _record_maniskill_file(path: Path, obs_mode: str, steps: int = 4) -> None:
     env.close()
 
 
-def test_maniskill_rgb_file_loads_by_the_rule_and_matches_the_live_env(tmp_path):
-    path = tmp_path / "ms_rgb.h5"
+@pytest.fixture(scope="module")
+def rgb_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("msrgb") / "ms_rgb.h5"
     _record_maniskill_file(path, "rgb")
+    return path
+
+
+def test_maniskill_rgb_file_loads_by_the_rule_and_matches_the_live_env(rgb_file):
+    path = rgb_file
     ep = load_dataset(path)[0]
     assert set(ep.obs) == {"state", "base_rgb"}  # agent + extra leaves; the camera by name
     assert ep.obs["base_rgb"].shape == (5, 16, 16, 3) and ep.obs["base_rgb"].dtype == np.uint8
@@ -151,6 +157,27 @@ def test_agent_on_the_raw_env_acts_as_the_evaluator_does(pick):
     raw = _raw_env({"env_id": STOCK, "env_kwargs": est.spec_["env_kwargs"]})
     theirs = _agent_actions(ManiSkillAgent(est, raw), raw, seed, 25)
     np.testing.assert_array_equal(ours, theirs)
+
+
+def test_agent_maps_rgb_sensor_data_to_the_policy_cameras(rgb_file):
+    """A policy trained on ManiSkill's own rgb file reads the raw env's nested torch
+    observation (sensor_data/base_camera/rgb -> base_rgb, agent + extra -> state) into the very
+    parts the file holds for the same seed."""
+    est = camp.DiffusionPolicy(preset="smoke", seed=0, verbose=False, finetune_steps=5,
+                               warmup_steps=5).fit(rgb_file)
+    assert est.spec_["image_keys"] == ["base_rgb"]
+    raw = _raw_env({"env_id": STOCK, "env_kwargs": est.spec_["env_kwargs"]},
+                   reconfiguration_freq=1)
+    obs, _ = raw.reset(seed=3)  # the file's episode
+    assert obs["sensor_data"]["base_camera"]["rgb"].dtype == torch.uint8
+    agent = ManiSkillAgent(est, raw)
+    parts = agent.policy_observation(obs)
+    recorded = load_dataset(rgb_file)[0].obs
+    for k in ("state", "base_rgb"):
+        np.testing.assert_array_equal(parts[k][0], recorded[k][0])
+    action = agent.get_action(obs)
+    assert action.shape == (1, 8) and action.dtype == torch.float32
+    raw.close()
 
 
 def _docs_example() -> str:

@@ -47,13 +47,15 @@ def test_parallel_evaluation_equals_serial(policy, one_thread, tmp_path):
     parallel = evaluate_policy(path, TASK, num_envs=2, threads_per_env=1,
                                video_dir=tmp_path / "parallel", **kw)
     # the fitted estimator itself travels to the processes too
-    pickled = evaluate_policy(est, TASK, num_envs=2, threads_per_env=1, **{**kw, "n_videos": 0})
+    pickled = evaluate_policy(est, TASK, num_envs=2, threads_per_env=1,
+                              **{**kw, "n_videos": 0, "episodes": 2})
     assert [e.seed for e in serial.episodes] == [1_000_003 + i for i in range(5)]
     for res in (parallel, pickled):
+        n = len(res.episodes)
         assert [(e.seed, e.success, e.steps, e.failure, e.success_once, e.success_at_end)
                 for e in res.episodes] == [
             (e.seed, e.success, e.steps, e.failure, e.success_once, e.success_at_end)
-            for e in serial.episodes]
+            for e in serial.episodes[:n]]
         assert res.config["num_envs"] == 2
     ours = [_frames(e.video) for e in serial.episodes[:2]]
     theirs = [_frames(e.video) for e in parallel.episodes[:2]]

@@ -280,8 +280,11 @@ def replay_episode(demos: str | Path, episode: int = 0, video: str | Path | None
     ep = ds[episode]
     src = meta.get("source", {})
     task_id = src.get("task_id", ds.env_id)
+    env_kwargs = dict(src.get("env_kwargs", {}))
+    if not src and ep.info.get("control_mode") and envs.is_stock_maniskill(task_id):
+        env_kwargs["control_mode"] = ep.info["control_mode"]  # a file of ManiSkill's own tools
     env = envs.make_env(task_id, obs_mode=src.get("obs_mode", "state"),
-                        render_mode="rgb_array" if video else None, **src.get("env_kwargs", {}))
+                        render_mode="rgb_array" if video else None, **env_kwargs)
     reset_kwargs = dict(ep.info.get("reset_kwargs") or {"seed": ep.seed})
     obs, info = env.reset(**reset_kwargs)
     frames = [env.render()] if video else []

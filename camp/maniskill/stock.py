@@ -30,7 +30,10 @@ The env contract (``docs/architecture.md``) for a stock task, :class:`StockManiS
 it needs numpy < 2, which the project pins) in a second, observation-free copy of the env from
 the same seed, and replays the planned actions open loop: same seed, same actions, same states.
 In ``pd_ee_pose`` it converts each planned joint target to the end-effector pose it reaches
-(forward kinematics of the target, as ManiSkill's ``replay_trajectory -c pd_ee_pose`` does).
+(forward kinematics of the target, as ManiSkill's ``replay_trajectory -c pd_ee_pose`` does),
+with the first XYZ Euler angle in ``[0, 2 pi)`` as in the Memory-Manip tasks (the hand points
+down, at pi: in ``(-pi, pi]`` the demonstrations' targets flip between -pi and pi, and a DP
+trained on them reached 0/50 on PickCube-v1).
 """
 
 from __future__ import annotations
@@ -276,8 +279,12 @@ class _ActionLog(gym.Wrapper):
         pose = Pose.create(ctrl.articulation.pose.sp * self._pin.get_link_pose(self._ee))
         base = ctrl.articulation.pose.p[0]
         euler = rc.matrix_to_euler_angles(rc.quaternion_to_matrix(pose.q[0]), "XYZ")
+        euler = euler.cpu().numpy().astype(np.float64)
+        # the first angle in [0, 2 pi): a hand pointing down is at pi, where (-pi, pi] cuts, and
+        # targets flipping between -pi and pi are two modes for a policy to learn, not one
+        euler[0] = np.mod(euler[0], 2 * np.pi)
         n_arm = len(arm.active_joint_indices)
-        return np.concatenate([(pose.p[0] - base).cpu().numpy(), euler.cpu().numpy(),
+        return np.concatenate([(pose.p[0] - base).cpu().numpy(), euler,
                                action[n_arm:]]).astype(np.float32)
 
 
