@@ -320,7 +320,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         summary["tasks"][task] = row
     if cfg is not None:
         args = " ".join(command_args(cfg))
-        summary["obs_mode"] = cfg.obs_mode or BENCH_PRESETS[cfg.preset].obs_mode
+        summary["obs_mode"] = _obs_mode(cfg)
         summary["overrides"] = dict(cfg.overrides)
         summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"
