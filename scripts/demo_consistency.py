@@ -1,10 +1,10 @@
 """How consistent are the demonstrations? What the expert does next at near-identical states.
 
 For ``--samples`` random steps, finds the nearest step (Euclidean, raw observation units) of any
-*other* episode and compares what the two episodes do from there: the next action and the next
-``--horizon``-step action chunk (mean per-step distance; the policy predicts chunks of 8). Over the
-closest quarter of those pairs it prints the median observation distance, the median action and
-chunk differences and the fraction of chunk pairs more than 40 px apart. A demonstrator whose
+*other* episode and compares what the two episodes do from there: the next ``--horizon``-step
+action chunk (mean per-step distance; the policy predicts chunks of 8). Over the closest quarter
+of those pairs it prints the median observation distance, the median chunk difference and the
+fraction of chunk pairs more than 40 px apart (the measure of ``benchmarks/expert_quality.py``). A demonstrator whose
 actions are a function of what it sees gives small differences; one that decides on things a
 viewer cannot see (a random push, a drawn push length) gives large ones, which a memoryless
 policy cannot learn and a memory policy has to average over.
@@ -19,34 +19,21 @@ import argparse
 import numpy as np
 
 from camp.data import load_dataset
+from camp.evaluation.expert_quality import chunk_disagreement
 
 
 def consistency(path: str, samples: int = 1500, seed: int = 0, horizon: int = 8,
                 episodes: int | None = None) -> dict[str, float]:
-    """Medians over the closest quarter of cross-episode nearest-neighbour pairs (see above)."""
-    obs, chunks, ep_ids = [], [], []
-    for i, ep in enumerate(load_dataset(path, episodes=episodes)):
+    """:func:`camp.evaluation.expert_quality.chunk_disagreement` of a demonstration file (the
+    expert's own actions, where the demos were collected with execution noise)."""
+    obs, actions = [], []
+    for ep in load_dataset(path, episodes=episodes):
         n = len(ep.actions)
         obs.append(np.concatenate([np.asarray(v)[:n].reshape(n, -1) for v in ep.obs.values()], 1))
-        idx = np.minimum(np.arange(n)[:, None] + np.arange(horizon)[None], n - 1)
-        chunks.append(ep.actions[idx])
-        ep_ids.append(np.full(n, i))
-    O, C, E = np.concatenate(obs), np.concatenate(chunks), np.concatenate(ep_ids)
-    idx = np.random.default_rng(seed).choice(len(O), min(samples, len(O)), replace=False)
-    dist, first, chunk = [], [], []
-    for i in idx:
-        d = np.linalg.norm(O - O[i], axis=1)
-        d[E == E[i]] = np.inf
-        j = int(np.argmin(d))
-        dist.append(d[j])
-        first.append(np.linalg.norm(C[j, 0] - C[i, 0]))
-        chunk.append(np.linalg.norm(C[j] - C[i], axis=1).mean())
-    dist, first, chunk = np.array(dist), np.array(first), np.array(chunk)
-    close = dist < np.percentile(dist, 25)
-    return {"obs_distance": float(np.median(dist[close])),
-            "action_difference": float(np.median(first[close])),
-            "chunk_difference": float(np.median(chunk[close])),
-            "chunks_over_40px": float((chunk[close] > 40).mean())}
+        actions.append(np.asarray(ep.label_actions))
+    r = chunk_disagreement(obs, actions, samples=samples, seed=seed, horizon=horizon)
+    return {"obs_distance": r["obs_distance"], "chunk_difference": r["chunk_disagreement"],
+            "chunks_over_40px": r["chunks_over_40px"]}
 
 
 def main() -> None:
@@ -59,8 +46,7 @@ def main() -> None:
     args = ap.parse_args()
     for path in args.demos:
         r = consistency(path, args.samples, horizon=args.horizon, episodes=args.episodes)
-        print(f"{path}: obs distance {r['obs_distance']:.1f}, action difference "
-              f"{r['action_difference']:.1f}, {args.horizon}-step chunk difference "
+        print(f"{path}: obs distance {r['obs_distance']:.1f}, {args.horizon}-step chunk difference "
               f"{r['chunk_difference']:.1f}, chunks > 40 px {100 * r['chunks_over_40px']:.0f}%")
 
 

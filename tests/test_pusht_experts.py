@@ -123,55 +123,107 @@ def test_same_situation_gets_the_same_push():
     np.testing.assert_array_equal(actions[0], actions[1])
 
 
-def test_planner_draws_fresh_candidates_only_when_asked():
-    from pusht_tasks.core import PUSHT_GOAL_POSE, tee_cog
-    from pusht_tasks.experts.planner import PushPlanner, cog_distance_cost
+def _scene(task_id="MemoryT/PushT-v0", seed=0):
+    env = pusht_tasks.make_env(task_id)
+    env.reset(seed=seed)
+    return env.unwrapped
 
-    env = pusht_tasks.make_env("MemoryT/PushT-v0")
-    env.reset(seed=0)
-    u = env.unwrapped
-    state = u.sim.physical_state()
-    target = tee_cog(*PUSHT_GOAL_POSE)
-    planner = PushPlanner(1, u.sim.statics)
+
+def test_controller_pushes_the_t_towards_a_target_and_stops_there():
+    """On a T left of a target, the controller walks round, pushes it there, and the cost falls
+    by at least 90% within 60 steps; its targets never lead the pusher by more than the bound."""
+    from pusht_tasks.experts.controller import MAX_LEAD, PushController
+    from pusht_tasks.experts.costs import cog_distance_cost
+
+    u = _scene()
+    u.sim.place((100.0, 420.0), [(200.0, 250.0, 0.3)])
+    target = (330.0, 260.0)
     cost = cog_distance_cost(0, target)
-    fixed = [planner.plan(state, 0, 0.3, cost)[0] for _ in range(2)]
-    assert fixed[0] == fixed[1]
-    rng = np.random.default_rng(7)
-    fresh = [planner.plan(state, 0, 0.3, cost, rng=rng, n_samples=8)[0] for _ in range(3)]
-    assert any(f != fresh[0] for f in fresh[1:])
+    start = math.dist(u.sim.block_cog(0), target)
+    ctl = PushController(1, u.sim.statics)
+    for _ in range(60):
+        a = ctl.act(u.sim.physical_state(), 0, cost)
+        assert math.dist(a, u.sim.agent.position) <= MAX_LEAD + 1e-3
+        u.sim.step(a)
+    assert math.dist(u.sim.block_cog(0), target) < 0.1 * start
 
 
-def test_closed_loop_push_goes_on_only_while_it_pays():
-    from pusht_tasks.experts.planner import Push, PushPlanner, cog_distance_cost
+def test_controller_walks_round_the_block_without_touching_it():
+    """Sent to the far side, the pusher goes round: the T does not move until the push."""
+    from pusht_tasks.experts.controller import PushController
+    from pusht_tasks.experts.costs import cog_distance_cost
 
-    env = pusht_tasks.make_env("MemoryT/PushT-v0")
-    env.reset(seed=0)
-    u = env.unwrapped
-    cx, cy = u.sim.block_cog(0)
-    state = u.sim.physical_state()
-    state[0:2] = (cx - 90.0, cy)  # the pusher left of the T's centre of gravity, at rest
-    state[2:4] = 0.0
-    planner = PushPlanner(1, u.sim.statics)
-    push = Push(start=(cx - 90.0, cy), direction=(1.0, 0.0), speed=20.0, steps=0)
-    # a target to the right: pushing right pays; a target to the left: it does not
-    assert planner.push_continues(state, push, 0, cog_distance_cost(0, (cx + 150.0, cy))) \
-        == push.target(1)
-    assert planner.push_continues(state, push, 0, cog_distance_cost(0, (cx - 150.0, cy))) is None
-
-
-def test_pushes_are_planned_then_continued_closed_loop():
-    """The expert's pushes run at least their planned length and end on the lookahead."""
-    env = pusht_tasks.make_env("MemoryT/MultiGoals-v0")
-    expert = pusht_tasks.make_expert(env)
-    obs, info = env.reset(seed=0)
-    expert.reset()
-    extended = 0
-    for _ in range(250):  # the episode limit
-        before = expert._push
-        obs, _, term, trunc, info = env.step(expert.act(obs, info))
-        if before is not None and expert._push is before and not expert._queue \
-                and expert._pushed > before.steps:
-            extended += 1
-        if term or trunc:
+    u = _scene()
+    # pusher right of the T, target further right: the push must come from the left
+    u.sim.place((330.0, 260.0), [(250.0, 230.0, 0.0)])
+    cost = cog_distance_cost(0, (450.0, 270.0))
+    ctl = PushController(1, u.sim.statics)
+    pose0 = u.sim.block_pose(0)
+    for _ in range(40):
+        u.sim.step(ctl.act(u.sim.physical_state(), 0, cost))
+        if ctl.last is not None and ctl.last.pushing:
             break
-    assert info["is_success"] and extended > 0
+        assert np.allclose(u.sim.block_pose(0), pose0, atol=1e-6)
+    assert ctl.last is not None and ctl.last.pushing
+    bx, _ = u.sim.agent.position
+    assert bx < u.sim.block_cog(0)[0]  # it got behind the T
+
+
+def test_controller_keeps_its_contact_unless_another_is_clearly_better():
+    """Hysteresis: once pushing, the contact is kept from step to step (a demonstrator that does
+    not flip sides on a whim); a new sub-goal (reset) lets it choose afresh."""
+    from pusht_tasks.experts.controller import PushController
+    from pusht_tasks.experts.costs import cog_distance_cost
+
+    u = _scene()
+    u.sim.place((100.0, 250.0), [(250.0, 230.0, 0.0)])
+    cost = cog_distance_cost(0, (450.0, 260.0))
+    ctl = PushController(1, u.sim.statics)
+    edges = []
+    for _ in range(22):  # the T is then well on its way, 60 px short of the target
+        u.sim.step(ctl.act(u.sim.physical_state(), 0, cost))
+        if ctl.last is not None and ctl.last.pushing:
+            edges.append(ctl.last.contact.edge)
+    assert len(edges) >= 10 and len(set(edges)) == 1, edges
+    assert math.dist(u.sim.block_cog(0), (450.0, 260.0)) < 100.0
+
+
+def test_expert_recovers_a_t_from_a_wall():
+    """A T that starts pressed against a wall is worked off it and onto the Push-T goal."""
+    env = pusht_tasks.make_env("MemoryT/PushT-v0")
+    expert = pusht_tasks.make_expert(env)
+    # the bar flat against the left wall; the foot of the stem on the bottom wall with the bar
+    # 4 px from the right wall (the pocket under the bar's right arm is closed off)
+    for start in ([300.0, 300.0, 68.0, 250.0, 0.0], [300.0, 200.0, 440.0, 383.0, 0.0]):
+        obs, info = env.reset(seed=0, options={"reset_to_state": start})
+        expert.reset(seed=0)
+        for _ in range(300):
+            obs, _, term, trunc, info = env.step(expert.act(obs, info))
+            if term or trunc:
+                break
+        assert info["is_success"], start
+
+
+def test_expert_corrects_execution_noise():
+    """Executed with 10 px of slowly varying offset, the expert still succeeds (it replans from
+    what it sees instead of executing a plan)."""
+    from camp.evaluation.expert_quality import run_expert
+
+    # 99-100% over 100 seeds (benchmarks/expert_quality.py); Push-T seed 3 is one of its misses
+    wins = [run_expert(task, seed, noise_px=10.0).success
+            for task, seed in (("MemoryT/PushT-v0", 0), ("MemoryT/PushT-v0", 1),
+                               ("MemoryT/PushT-v0", 2), ("MemoryT/MultiGoals-v0", 1))]
+    assert all(wins), wins
+
+
+def test_chunk_disagreement_is_zero_for_identical_episodes_and_large_for_opposite_ones():
+    from camp.evaluation.expert_quality import chunk_disagreement
+
+    rng = np.random.default_rng(0)
+    obs = [rng.uniform(0, 500, (50, 4)) for _ in range(2)]
+    obs[1] = obs[0] + 0.01
+    acts = [rng.uniform(0, 500, (50, 2))]
+    acts.append(acts[0].copy())
+    assert chunk_disagreement(obs, acts, samples=50)["chunk_disagreement"] < 1e-9
+    acts[1] = 500.0 - acts[0]
+    assert chunk_disagreement(obs, acts, samples=50)["chunk_disagreement"] > 50.0

@@ -1,18 +1,23 @@
-"""The per-task scripted experts, built on :class:`~pusht_tasks.experts.planner.PushPlanner`.
+"""The per-task scripted experts, on the closed-loop
+:class:`~pusht_tasks.experts.controller.PushController`.
 
 They behave like a careful human demonstrator who cannot see the hidden variable but remembers
 what they did: Multi-Goals visits the regions in a random order and puts the T in the middle of
-each; Swap parks the red block in the
-buffer, moves the purple one, then the red one; Find-Track tries the tracks in a random order,
-pushes into a blocked one until the T visibly stalls, pushes the T back out and never tries that
-track again. The privileged state is used for what a demonstrator would know from memory or from
-looking (which regions are done, where the blocks started) and, in Find-Track, only to make the
-attempt order honest: the expert plans as if every track were open and reacts to the stall.
+each; Swap parks the red block in the buffer, moves the purple one, then the red one;
+Find-Track tries the tracks in a random order, pushes into a blocked one until the T visibly
+stalls, pushes the T back out and never tries that track again. The privileged state is used
+for what a demonstrator would know from memory or from looking (which regions are done, where
+the blocks started) and, in Find-Track, only to make the attempt order honest: the expert plans
+as if every track were open and reacts to the stall.
+
+A task expert only says what to do next (a block, a target, a cost to lower); the controller
+does the pushing, deciding afresh at every step from what it sees, so that the demonstrations
+are a function of the scene and the task memory (learnable), and execution errors get corrected
+(``benchmarks/expert_quality.py`` measures both).
 
 Randomness: each episode's choices (the visit or attempt order) come from a generator seeded with
 ``reset(seed=...)`` or, by default, with a hash of the env's state at the first ``act`` of the
-episode, so the same env seed gives the same demonstration. The pushes themselves are not random:
-the planner searches a fixed candidate set, so the same situation gets the same push.
+episode, so the same env seed gives the same demonstration. The pushes themselves are not random.
 """
 
 from __future__ import annotations
@@ -23,45 +28,42 @@ import zlib
 import numpy as np
 
 from pusht_tasks.core import AGENT_RADIUS, PUSHT_GOAL_POSE, tee_cog, tee_coverage, tee_polygons
-from pusht_tasks.experts.planner import PushPlanner, cog_distance_cost
-
-STUCK_MARGIN = 1.0  # a replan whose cost fell by less than this since the last one is "stuck"
-MAX_PUSH_STEPS = 30  # a closed-loop push replans after this many push steps at the latest
+from pusht_tasks.experts.controller import PushController
+from pusht_tasks.experts.costs import cog_distance_cost, wall_penalty
 
 
 class _Expert:
-    """Shared episode bookkeeping: seeding, the action queue, sub-goal driven replanning.
+    """Shared episode bookkeeping: seeding, the sub-goal, the push controller.
 
-    ``closed_loop_push`` (the default): a planned push is executed as planned, then goes on
-    while a short lookahead says it still lowers the cost, so that most pushes end where pushing
-    stops paying (visible) rather than after the planned step count (not visible). False gives
-    the earlier expert, which always stopped at the planned count.
+    A task expert says what to do next (:meth:`_subgoal`: which block, towards where, and a key
+    that changes when the sub-goal does) and what counts as better (:meth:`_cost`); the
+    :class:`~pusht_tasks.experts.controller.PushController` does the pushing, closed loop.
     """
 
-    closed_loop_push = True
+    #: push speeds of the controller: the position tasks need no fine pushes (their tolerances are
+    #: 12-30 px), Push-T does (coverage > 0.95 is a few px and degrees)
+    controller_kwargs = {"push_speed": (5.0, 18.0), "slow_below": 20.0, "horizon": 8}
 
     def __init__(self, env):
         self.env = env.unwrapped
         self._seed = None
-        self._queue: list = []
-        self._push = None     # the push being executed (closed loop once its queue is empty)
-        self._pushed = 0      # push steps done on it
         self._needs_init = True
         self._last_elapsed = -1
+        self._goal = None
 
     def reset(self, seed: int | None = None) -> None:
         """Start a new episode (call after ``env.reset``); ``seed`` fixes the expert's choices."""
         self._seed = seed
         self._needs_init = True
-        self._queue = []
 
     def rebind(self, env) -> None:
-        """Continue this expert's episode, with its memory, on ``env`` (another env whose state
-        was set with ``set_state``). Used to show aliasing: same observation, other memory."""
+        """Continue this expert's episode, with its task memory, on ``env`` (another env whose
+        state was set with ``set_state``). Used to show aliasing: same observation, other
+        memory. The controller's current contact is forgotten, so that what differs between
+        two rebound experts is only what they remember of the task."""
         self.env = env.unwrapped
         self._last_elapsed = self.env._elapsed
-        self._queue = []
-        self._push = None
+        self.controller.reset()
         self._goal = None
 
     def _begin(self) -> None:
@@ -70,11 +72,9 @@ class _Expert:
         if seed is None:
             seed = zlib.crc32(np.ascontiguousarray(u.get_state()).tobytes())
         self.rng = np.random.default_rng(seed)
-        self.planner = PushPlanner(u.n_blocks, self._planner_statics())
-        self._queue = []
-        self._push = None
+        self.controller = PushController(u.n_blocks, self._planner_statics(),
+                                         **self.controller_kwargs)
         self._goal = None
-        self._plan_start_cost = None
         self._init_task()
         self._needs_init = False
 
@@ -85,16 +85,11 @@ class _Expert:
         """Per-episode plan (override)."""
 
     def _subgoal(self):
-        """``(block, target_xy, key)`` to work on now (override); key changes force a replan."""
+        """``(block, target_xy, key)`` to work on now (override); a new key resets the contact."""
         raise NotImplementedError
 
     def _cost(self, block, target):
         return cog_distance_cost(block, target)
-
-    def _plan_kwargs(self, distance: float) -> dict:
-        """Sampling settings for the planner at this distance to the sub-goal."""
-        speeds = (4.0, 8.0, 14.0) if distance < 60 else (8.0, 14.0, 22.0)
-        return {"speeds": speeds}
 
     def act(self, obs, info) -> np.ndarray:
         """Next pusher target for the current env state."""
@@ -106,37 +101,8 @@ class _Expert:
         block, target, key = self._subgoal()
         if key != self._goal:
             self._goal = key
-            self._queue = []
-            self._push = None
-            self._plan_start_cost = None
-        if not self._queue and self._push is not None:
-            # pushing, closed loop: go on while it still pays (see PushPlanner.push_continues)
-            nxt = None
-            if self._pushed < MAX_PUSH_STEPS:
-                nxt = self.planner.push_continues(u.sim.physical_state(), self._push,
-                                                  self._pushed, self._cost(block, target))
-            if nxt is not None:
-                self._pushed += 1
-                return np.array(nxt, dtype=np.float32)
-            self._push = None
-        if not self._queue:
-            state = u.sim.physical_state()
-            cx, cy = u.sim.block_cog(block)
-            d = math.hypot(target[0] - cx, target[1] - cy)
-            goal_dir = math.atan2(target[1] - cy, target[0] - cx)
-            cost = self._cost(block, target)
-            now = self.planner.rollout(state, [], cost)
-            # the same situation gets the same push (fixed candidates), unless the last push for
-            # this goal made no progress: then, like a person trying something else, a fresh draw
-            stuck = self._plan_start_cost is not None and now > self._plan_start_cost - STUCK_MARGIN
-            acts, _ = self.planner.plan(state, block, goal_dir, cost,
-                                        rng=self.rng if stuck else None, **self._plan_kwargs(d))
-            self._plan_start_cost = now
-            self._queue = list(acts)
-            if self.closed_loop_push:
-                self._push = self.planner.last_push
-                self._pushed = self._push.steps
-        return np.array(self._queue.pop(0), dtype=np.float32)
+            self.controller.reset()
+        return self.controller.act(u.sim.physical_state(), block, self._cost(block, target))
 
 
 #: Multi-Goals: once a region counts as done (the T's centre of gravity within 30 px of its
@@ -181,19 +147,19 @@ class MultiGoalsExpert(_Expert):
     def _cost(self, block, target):
         base = cog_distance_cost(block, target)
         p = self.env.privileged_info()
-        # the region being settled is the target, not an obstacle
-        done = [c for c, dn in zip(p["region_centers"], p["done"])
-                if dn and math.hypot(c[0] - target[0], c[1] - target[1]) > 1e-6]
+        # a finished region that the T has left must not be entered again (the task's failure);
+        # the one it is still in can be left in any direction
+        done = [c for c, dn, lf in zip(p["region_centers"], p["done"], p["left"])
+                if dn and lf and math.hypot(c[0] - target[0], c[1] - target[1]) > 1e-6]
 
         def cost(sim, start):
-            c = base(sim, start)
-            cx, cy = sim.block_cog(0)
-            # never end a push back inside (or brushing) a finished region
-            for x, y in done:
-                if math.hypot(cx - x, cy - y) < 45.0:
-                    c += 1000.0
-            return c
+            return base(sim, start)
 
+        def path(sim):
+            cx, cy = sim.block_cog(0)
+            return sum(1000.0 for x, y in done if math.hypot(cx - x, cy - y) < 45.0)
+
+        cost.path = path
         return cost
 
 
@@ -224,15 +190,26 @@ class SwapExpert(_Expert):
         return 0, t[0], 2
 
 
+FIND_TRACK_WALL_MARGIN = 6.0
+#: Find-Track staging and entering: cost per radian of the bar's tilt from horizontal
+TRACK_ANGLE_WEIGHT = 60.0
+
+
 class FindTrackExpert(_Expert):
     """Tries the tracks in a random order; backs out of a blocked one and never retries it.
 
-    Pushes stop at their planned step count: pushed on closed loop, the T slid into a blocked
-    mouth it had already tried in 2 of 12 episodes (seeds 0-11)."""
-
-    closed_loop_push = False
+    It enters a track slowly: a fast push into a blocked mouth presses the T into the stop and
+    the walls beside it (the pusher is kinematic), which can squeeze it through them."""
 
     STAGE_Y = 402.0
+    ENTER_SPEED = (4.0, 7.0)
+
+    def _subgoal(self):
+        block, target, key = self._find_subgoal()
+        entering = isinstance(key, tuple) and key[0] == "enter"
+        self.controller.push_speed = (self.ENTER_SPEED if entering
+                                      else self.controller_kwargs["push_speed"])
+        return block, target, key
 
     def _planner_statics(self):
         # plan as if every untried track were open: the expert learns that a track is blocked
@@ -247,7 +224,6 @@ class FindTrackExpert(_Expert):
 
     def _init_task(self) -> None:
         self._known_blocked: set = set()
-        self.planner = PushPlanner(self.env.n_blocks, self._planner_statics())
         self.order = [int(i) for i in self.rng.permutation(3)]
         self.k = 0           # index into order
         self.phase = "stage"  # stage -> enter -> (blocked: back to stage of the next) / goal
@@ -255,15 +231,17 @@ class FindTrackExpert(_Expert):
         self._prev_cog = None
 
     def _cost(self, block, target):
-        from pusht_tasks.find_track import BAND_BOTTOM, TRACKS, TRY_INSET
+        from pusht_tasks.find_track import BAND_BOTTOM
 
-        base = cog_distance_cost(block, target)
+        # the outer tracks run along the side walls (a T in one is 20-35 px from the wall)
+        base = cog_distance_cost(block, target, side_wall_margin=FIND_TRACK_WALL_MARGIN)
         phase, tx = self.phase, target[0]
-        allowed = {self._mouth(self.env.sim)}
-        if phase == "enter":
-            allowed.add(self.order[self.k])
         # while staging keep well clear of every mouth: the model lacks the stops not yet found
         margin = 3.0 if phase == "enter" else 12.0
+        # the mouth the T is at now (just tried, or being entered) is no obstacle
+        allowed = {self._mouth(self.env.sim, margin)}
+        if phase == "enter":
+            allowed.add(self.order[self.k])
 
         def mouth_penalty(sim):
             # touching any other track's mouth on the way would count as trying it
@@ -272,6 +250,10 @@ class FindTrackExpert(_Expert):
 
         def cost(sim, start):
             c = base(sim, start)
+            if phase in ("stage", "enter"):
+                # the bar across the track (120 px of its 156), not the T's diagonal (153)
+                a = sim.block_pose(0)[2]
+                c += TRACK_ANGLE_WEIGHT * abs((a + math.pi / 2) % math.pi - math.pi / 2)
             if phase == "enter":
                 # go straight in: sideways drift would carry the T to a neighbouring mouth
                 c += 3.0 * abs(sim.block_cog(0)[0] - tx)
@@ -314,7 +296,7 @@ class FindTrackExpert(_Expert):
         x0, x1 = self.env.privileged_info()["tracks"][i]
         return 0.5 * (x0 + x1)
 
-    def _subgoal(self):
+    def _find_subgoal(self):
         from pusht_tasks.find_track import BAND_BOTTOM, BAND_TOP, GOAL_CENTER
 
         u = self.env
@@ -322,7 +304,8 @@ class FindTrackExpert(_Expert):
         i = self.order[self.k]
         tx = self._track_x(i)
         if self.phase == "stage":
-            if abs(cx - tx) < 14.0 and abs(cy - self.STAGE_Y) < 18.0 \
+            tilt = abs((u.sim.block_pose(0)[2] + math.pi / 2) % math.pi - math.pi / 2)
+            if abs(cx - tx) < 18.0 and abs(cy - self.STAGE_Y) < 25.0 and tilt < 0.4 \
                     and u.block_top() > BAND_BOTTOM + 20.0:
                 self.phase = "enter"
                 self._stall = 0
@@ -342,32 +325,27 @@ class FindTrackExpert(_Expert):
                 if self._stall >= 1:
                     # now known blocked: plan the way out with its stop in the model
                     self._known_blocked.add(i)
-                    self.planner = PushPlanner(u.n_blocks, self._planner_statics())
+                    self.controller.set_statics(self._planner_statics())
                     self.k += 1
                     self.phase = "stage"
-                    return self._subgoal()
+                    return self._find_subgoal()
                 return 0, (tx, BAND_TOP - 40.0), ("enter", i)
         return 0, GOAL_CENTER, "goal"
+
+
+#: Push-T cost: px of centre-of-gravity error plus this many px per radian of angle error. At
+#: 100 a push far from the T's centre turns it enough to pay for the translation it costs.
+ANGLE_WEIGHT = 100.0
 
 
 class PushTExpert(_Expert):
     """Pushes the T onto the Push-T goal pose, finishing on the coverage itself."""
 
+    controller_kwargs = {"push_speed": (2.5, 14.0), "slow_below": 40.0}
+
     def _subgoal(self):
         gx, gy = tee_cog(*PUSHT_GOAL_POSE)
         return 0, (gx, gy), "goal"
-
-    def _plan_kwargs(self, distance: float) -> dict:
-        u = self.env
-        x, y, a = u.sim.block_pose(0)
-        da = abs((a - PUSHT_GOAL_POSE[2] + math.pi) % (2 * math.pi) - math.pi)
-        if distance + 60.0 * da < 40.0:
-            # fine alignment: many small pushes from every side, offsets to turn the T
-            return {"n_samples": 64, "speeds": (2.0, 4.0, 8.0), "pushes": (2, 3, 5),
-                    "spread": math.pi, "offsets": (-45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0),
-                    "time_cost": 0.05}
-        return {"n_samples": 48, "speeds": (6.0, 12.0, 20.0),
-                "offsets": (-45.0, -25.0, -10.0, 0.0, 10.0, 25.0, 45.0)}
 
     def _cost(self, block, target):
         goal = PUSHT_GOAL_POSE
@@ -376,10 +354,13 @@ class PushTExpert(_Expert):
             x, y, a = sim.block_pose(0)
             cx, cy = sim.block_cog(0)
             da = (a - goal[2] + math.pi) % (2 * math.pi) - math.pi
-            pose = math.hypot(cx - target[0], cy - target[1]) + 60.0 * abs(da)
+            pose = math.hypot(cx - target[0], cy - target[1]) + ANGLE_WEIGHT * abs(da) \
+                + wall_penalty(sim, 0)
             if pose < 40.0:
-                return 200.0 * (1.0 - tee_coverage((x, y, a), goal))
-            return pose + 20.0
+                # near the goal the coverage itself is what counts (scaled to meet the pose
+                # cost where the two are about equal, so the cost has no jump there)
+                return min(pose, (1.0 - tee_coverage((x, y, a), goal)) * 40.0 / 0.3)
+            return pose
 
         return cost
 
