@@ -40,6 +40,8 @@ def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: 
              demos: str | None, max_steps: int | None, ignore_terminations: bool,
              allow_other_task: bool, quiet: bool) -> None:
     """Evaluate a policy: success rate with a 95% interval, per-episode results."""
+    from camp.evaluation.bench import progress_cell
+    from camp.evaluation.rollouts import summarize_progress
     from camp.base import trained_obs_mode
     from camp.data import load_dataset
     from camp.envs import same_task
@@ -69,3 +71,6 @@ def eval_cmd(task_id: str, policy_dir: str, episodes: int, seed: int, obs_mode: 
                f"success_once {100 * d['success_once']:.1f}%, success_at_end "
                f"{100 * d['success_at_end']:.1f}%, mean length {res.mean_steps:.0f}"
                + (f"; wrote {out}" if out else ""))
+    progress = progress_cell(summarize_progress(res.episodes))
+    if progress != "-":
+        click.echo(f"  progress: {progress}")

@@ -20,6 +20,7 @@ from pusht_tasks.render import Renderer, Scene
 
 OBS_MODES = ("state", "keypoints", "pixels", "pixels_agent_pos")
 KEYPOINTS_PER_BLOCK = 8  # the four corners of the T's bar and of its stem
+NEAR_WALL_PX = 20.0      # a T corner closer than this to the boundary is "at a wall"
 
 
 class MemoryTEnv(gym.Env):
@@ -99,6 +100,18 @@ class MemoryTEnv(gym.Env):
 
     def privileged_info(self) -> dict[str, Any]:
         """The hidden variables, for scripted experts and tests (never in observations)."""
+        return {}
+
+    def progress(self) -> dict[str, float]:
+        """How far the task has got, for evaluation (not an observation): the task's own
+        measures (override :meth:`_task_progress`) and ``near_wall``, whether a T is within
+        :data:`NEAR_WALL_PX` of the boundary (where pushing policies get stuck)."""
+        near = any(min(x - 5.0, 506.0 - x, y - 5.0, 506.0 - y) < NEAR_WALL_PX
+                   for pose in self._block_poses() for part in tee_polygons(*pose)
+                   for x, y in part)
+        return {**self._task_progress(), "near_wall": float(near)}
+
+    def _task_progress(self) -> dict[str, float]:
         return {}
 
     # --- observation -------------------------------------------------------------------------

@@ -148,6 +148,11 @@ class FindTrackEnv(MemoryTEnv):
         self._tried = vec[1:4] > 0.5
         self._left = vec[4:7] > 0.5
 
+    def _task_progress(self) -> dict:
+        cx, cy = self.sim.block_cog(0)
+        return {"tracks_tried": float(self._tried.sum()),
+                "goal_distance": math.hypot(cx - GOAL_CENTER[0], cy - GOAL_CENTER[1])}
+
     def privileged_info(self) -> dict:
         return {"open_track": self._open, "tried": self._tried.copy(), "left": self._left.copy(),
                 "tracks": np.array(TRACKS), "goal_center": np.array(GOAL_CENTER)}

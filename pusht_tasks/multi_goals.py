@@ -95,6 +95,9 @@ class MultiGoalsEnv(MemoryTEnv):
         self._left = vec[3:6] > 0.5
         self._order = vec[6:9].astype(np.int64)
 
+    def _task_progress(self) -> dict:
+        return {"goals_done": float(self._done.sum())}
+
     def privileged_info(self) -> dict:
         return {"done": self._done.copy(), "left": self._left.copy(), "order": self._order.copy(),
                 "region_centers": np.array(REGION_CENTERS)}

@@ -74,3 +74,6 @@ class PushTEnv(MemoryTEnv):
 
     def privileged_info(self) -> dict:
         return {"goal_pose": np.array(self.goal_pose), "coverage": float(self._last_coverage)}
+
+    def _task_progress(self) -> dict:
+        return {"coverage": float(self._last_coverage)}

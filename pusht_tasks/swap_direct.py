@@ -93,6 +93,12 @@ class SwapDirectEnv(MemoryTEnv):
         self._start_cogs = vec[0:4].reshape(2, 2).copy()
         self._assignment = vec[4:6].astype(np.int64)
 
+    def _task_progress(self) -> dict:
+        # the swap's phases: red parked in the buffer, then each block in its target place
+        red_parked = math.dist(self.sim.block_cog(0), BUFFER_CENTER) < SWAP_TOLERANCE
+        placed = sum(e < SWAP_TOLERANCE for e in self._errors())
+        return {"red_in_buffer": float(red_parked), "blocks_placed": float(placed)}
+
     def privileged_info(self) -> dict:
         return {"start_cogs": self._start_cogs.copy(), "targets": self.targets(),
                 "assignment": self._assignment.copy(), "errors": np.array(self._errors()),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from camp.evaluation.bench import BenchConfig, markdown_table, run_bench
@@ -58,9 +59,56 @@ def test_markdown_table_puts_paper_numbers_beside_ours():
     assert "| MemoryT/PushT-v0 | 90 [79, 96] | 98 | 50 [36, 64] | 94 | - |" in table
     summary["tasks"]["MemoryT/PushT-v0"]["camp"]["train_seeds"] = [0, 1]
     summary["tasks"]["MemoryT/PushT-v0"]["dp"]["train_seeds"] = [0, 1]
-    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith("| 94 | 0, 1 |")
+    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith("| 94 | 0, 1 | - | - |")
     summary["tasks"]["MemoryT/PushT-v0"]["dp"]["train_seeds"] = [0]
-    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith("| 94 | camp: 0, 1; dp: 0 |")
+    assert markdown_table(summary, ["camp", "dp"]).rstrip().endswith(
+        "| 94 | camp: 0, 1; dp: 0 | - | - |")
+    # how far the episodes got, beside the success rate
+    summary["tasks"]["MemoryT/PushT-v0"]["camp"]["progress"] = {
+        "coverage_max": 0.934, "success_coverage_0.9": 0.7, "near_wall_final": 0.1}
+    assert ("| max coverage 0.93, coverage > 0.9 70%, ends at a wall 10% | - |"
+            in markdown_table(summary, ["camp", "dp"]))
+
+
+def test_evaluation_records_how_far_each_episode_got():
+    """A scripted policy that pushes the T onto the goal (the expert) is a success with coverage
+    above 0.95; one that does nothing ends at its start coverage, and both say so."""
+    import pusht_tasks
+    from camp.evaluation import evaluate_policy
+
+    class Expert:
+        def reset(self, seed=None):
+            self.env = pusht_tasks.make_env("MemoryT/PushT-v0")
+            self.expert = pusht_tasks.make_expert(self.env)
+            self.obs, info = self.env.reset(seed=seed)
+            self.expert.reset(seed=seed)
+            self.info = info
+
+        def act(self, obs):
+            # the evaluation's env and this one start from the same seed and get the same actions
+            a = self.expert.act(self.obs, self.info)
+            self.obs, _, _, _, self.info = self.env.step(a)
+            return a
+
+    class Idle:
+        def reset(self):
+            pass
+
+        def act(self, obs):
+            return np.asarray(obs[:2], dtype=np.float32)  # the pusher where it is
+
+    good = evaluate_policy(Expert(), "MemoryT/PushT-v0", episodes=2, progress=False).to_dict()
+    assert good["n_success"] == 2 and good["success_rate"] == 1.0
+    assert good["progress"]["coverage_max"] > 0.95
+    assert good["progress"]["success_coverage_0.9"] == 1.0
+    for ep in good["episodes"]:
+        assert ep["progress"]["coverage_final"] > 0.95 and len(ep["progress"]["final_block_poses"]) == 1
+    idle = evaluate_policy(Idle(), "MemoryT/PushT-v0", episodes=2, progress=False,
+                           max_episode_steps=20).to_dict()
+    assert idle["n_success"] == 0 and idle["success_rate"] == 0.0
+    for ep in idle["episodes"]:
+        assert not ep["success"] and ep["steps"] == 20
+        assert ep["progress"]["coverage_max"] == ep["progress"]["coverage_final"] < 0.95
 
 
 def test_noise_injected_setting_gets_its_own_files(tmp_path):

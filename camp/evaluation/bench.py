@@ -300,7 +300,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         row = {}
         for method in methods:
             rates, n_succ, n_eps = [], 0, 0
-            done_seeds = []
+            done_seeds, progress = [], []
             for seed in seeds:
                 path = out / "evals" / f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}.json"
                 if not path.exists():
@@ -310,12 +310,14 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                 n_succ += r["n_success"]
                 n_eps += r["n_episodes"]
                 done_seeds.append(seed)
+                progress.append(r.get("progress", {}))
             if not rates:
                 continue
             row[method] = {"success_rate": float(np.mean(rates)),
                            "ci95": list(wilson_interval(n_succ, n_eps)),
                            "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
                            "eval_episodes_per_seed": n_eps // len(rates),
+                           "progress": _pool_progress(progress),
                            "paper": PAPER_RESULTS.get(task, {}).get(method)}
         summary["tasks"][task] = row
     if cfg is not None:
@@ -334,12 +336,35 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
     return summary
 
 
+def _pool_progress(per_seed: list[dict]) -> dict[str, float]:
+    """Means over seeds of the evaluations' progress measures (each seed has as many episodes)."""
+    keys = sorted({k for p in per_seed for k in p})
+    return {k: float(np.mean([p[k] for p in per_seed if k in p])) for k in keys}
+
+
+#: progress measures the table shows, with their label and how they print
+_PROGRESS_CELLS = (("coverage_max", "max coverage", "{:.2f}"),
+                   ("success_coverage_0.9", "coverage > 0.9", "{:.0%}"),
+                   ("goals_done_final", "goals", "{:.1f}/3"),
+                   ("red_in_buffer_max", "red parked", "{:.0%}"),
+                   ("blocks_placed_final", "placed", "{:.1f}/2"),
+                   ("tracks_tried_final", "tracks tried", "{:.1f}"),
+                   ("near_wall_final", "ends at a wall", "{:.0%}"))
+
+
+def progress_cell(progress: dict[str, float]) -> str:
+    """A short text of how far the episodes got (``-`` where the task measures nothing)."""
+    parts = [f"{label} {fmt.format(progress[k])}" for k, label, fmt in _PROGRESS_CELLS
+             if k in progress]
+    return ", ".join(parts) or "-"
+
+
 def markdown_table(summary: dict, methods: list[str]) -> str:
     """Success rates (ours, with the 95% interval, beside the paper's) as a markdown table, with
     the training seeds each of ours pools (a run may have more seeds done on some tasks)."""
     head = ("| task | " + " | ".join(f"{m} (ours) | {m} (paper)" for m in methods)
-            + " | training seeds |")
-    sep = "|---|" + "---|---|" * len(methods) + "---|"
+            + " | training seeds | " + " | ".join(f"{m} progress" for m in methods) + " |")
+    sep = "|---|" + "---|---|" * len(methods) + "---|" + "---|" * len(methods)
     lines = [head, sep]
     for task, row in summary["tasks"].items():
         seeds = {m: ", ".join(str(s) for s in row[m].get("train_seeds", [])) for m in methods
@@ -355,7 +380,9 @@ def markdown_table(summary: dict, methods: list[str]) -> str:
             lo, hi = r["ci95"]
             cells.append(f"{100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]")
             cells.append("-" if r["paper"] is None else f"{r['paper']:.0f}")
-        lines.append(f"| {task} | " + " | ".join(cells) + f" | {seed_cell} |")
+        prog = [progress_cell(row[m].get("progress", {})) if m in row else "-" for m in methods]
+        lines.append(f"| {task} | " + " | ".join(cells) + f" | {seed_cell} | "
+                     + " | ".join(prog) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -46,6 +46,12 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 @dataclass
 class EpisodeResult:
+    """One evaluation episode. ``progress`` holds how far it got, where the task measures it
+    (Memory-T-Bench: ``env.unwrapped.progress()``): per measure ``<name>_max`` over the episode
+    and ``<name>_final`` at its end (``coverage_max``, ``goals_done_final``, ``near_wall_final``,
+    ...), and ``final_block_poses``; a T 2% short of the goal and a T pinned in a corner are
+    both failures, and these tell them apart."""
+
     seed: int
     success: bool
     steps: int
@@ -53,6 +59,49 @@ class EpisodeResult:
     success_once: bool = False
     success_at_end: bool = False
     video: str | None = None
+    progress: dict = field(default_factory=dict)
+
+
+#: ``EvalResult.to_dict()["progress"]``: the per-episode measures averaged, and these shares
+COVERAGE_NEAR_SUCCESS = 0.90
+
+
+def summarize_progress(episodes: list[EpisodeResult]) -> dict[str, float]:
+    """Means over episodes of every numeric progress measure, plus (where the task has a
+    coverage) ``success_coverage_0.9``: the share of episodes whose coverage exceeded 0.90."""
+    keys = sorted({k for e in episodes for k, v in e.progress.items()
+                   if isinstance(v, (int, float))})
+    out = {k: float(np.mean([e.progress[k] for e in episodes if k in e.progress])) for k in keys}
+    if "coverage_max" in out:
+        out[f"success_coverage_{COVERAGE_NEAR_SUCCESS:g}"] = float(np.mean(
+            [e.progress.get("coverage_max", 0.0) > COVERAGE_NEAR_SUCCESS for e in episodes]))
+    return out
+
+
+class _Progress:
+    """Running max and final value of an env's ``progress()`` measures over an episode."""
+
+    def __init__(self, env) -> None:
+        self.u = env.unwrapped
+        self.fn = getattr(self.u, "progress", None)
+        self.best: dict[str, float] = {}
+        self.last: dict[str, float] = {}
+
+    def update(self) -> None:
+        if self.fn is None:
+            return
+        self.last = {k: float(v) for k, v in self.fn().items()}
+        for k, v in self.last.items():
+            self.best[k] = max(self.best.get(k, -math.inf), v)
+
+    def result(self) -> dict:
+        if self.fn is None:
+            return {}
+        out = {f"{k}_max": v for k, v in self.best.items()}
+        out.update({f"{k}_final": v for k, v in self.last.items()})
+        if hasattr(self.u, "_block_poses"):
+            out["final_block_poses"] = [[float(v) for v in p] for p in self.u._block_poses()]
+        return out
 
 
 @dataclass
@@ -80,6 +129,7 @@ class EvalResult:
             if e.failure:
                 failures[e.failure] = failures.get(e.failure, 0) + 1
         d["failures"] = failures
+        d["progress"] = summarize_progress(self.episodes)
         return d
 
     def save(self, path: str | Path) -> Path:
@@ -111,6 +161,8 @@ def rollout(policy: Any, env, seed: int, video: str | Path | None = None,
     else:
         policy.reset()
     obs, info = env.reset(seed=seed)
+    progress = _Progress(env)
+    progress.update()
     frames = [env.render()] if video else []
     success_once, failure, steps = False, None, 0
     limit = max_steps or (env.spec.max_episode_steps if env.spec is not None else None) or 10_000
@@ -122,6 +174,7 @@ def rollout(policy: Any, env, seed: int, video: str | Path | None = None,
         success = bool(info.get("is_success", False))
         success_once = success_once or success
         failure = failure or info.get("failure")
+        progress.update()
         if video:
             frames.append(annotate(env.render(), True if success_once else None))
         if terminated or truncated:
@@ -131,7 +184,7 @@ def rollout(policy: Any, env, seed: int, video: str | Path | None = None,
         write_video(video, frames)
     return EpisodeResult(seed=seed, success=success_once, steps=steps, failure=failure,
                          success_once=success_once, success_at_end=success,
-                         video=str(video) if video else None)
+                         video=str(video) if video else None, progress=progress.result())
 
 
 def _run_seeds(policy, env_id, obs_mode, env_kwargs, jobs, video_dir, bar) -> list[EpisodeResult]:
