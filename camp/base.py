@@ -34,11 +34,13 @@ DP checkpoints held CAMP's memory settings and its ``target_dims`` buffer); v1 s
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import datetime as _dt
 import inspect
 import json
 import platform
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -256,7 +258,7 @@ class BasePolicy:
         return cfg, spec, normalizer, net, data
 
     def fit(self, dataset: Any, run_dir: str | Path | None = None,
-            save_every_minutes: float = 5.0) -> "BasePolicy":
+            save_every_minutes: float = 5.0, snapshot_every: int = 0) -> "BasePolicy":
         """Train on demonstrations.
 
         Parameters
@@ -272,6 +274,11 @@ class BasePolicy:
             (:mod:`camp.train_state`).
         save_every_minutes
             Minutes between saves of the training state (with a ``run_dir``).
+        snapshot_every
+            With a ``run_dir``, save the policy as it would be if training stopped there (its
+            EMA weights) every this many head steps, as ``snapshots/step_<N>/`` with a
+            ``snapshot.json`` of the step and the CPU time so far: the points of a learning
+            curve (:mod:`camp.evaluation.curves`). 0 takes none. Training is not changed.
 
         Returns
         -------
@@ -303,6 +310,9 @@ class BasePolicy:
                                     distributed.split_batches(cfg, distributed.world_size()),
                                     distributed.stream_seed(int(self.seed)), logger,
                                     bool(self.verbose) and main, state)
+            if rdir is not None and snapshot_every > 0 and main:
+                trainer.snapshot = _Snapshots(self, rdir / "snapshots", int(snapshot_every),
+                                              net, normalizer, cfg, spec)
             raw_state, summary, steps = self._train(trainer)
             logger.log("summary", steps, {f"summary/{k}": v for k, v in summary.items()})
         net.eval()
@@ -459,10 +469,14 @@ class BasePolicy:
         return RolloutPolicy(self, deterministic)
 
     # --- persistence -----------------------------------------------------------------------------
-    def save(self, path: str | Path) -> Path:
+    def save(self, path: str | Path, inference_only: bool = False) -> Path:
         """Write the fitted estimator to a folder (``config.json``, ``model.safetensors`` with the
         inference weights, ``model_raw.safetensors``, ``normalizer.json``, ``meta.json``,
-        ``history.json``)."""
+        ``history.json``).
+
+        ``inference_only`` leaves out the training weights and the history: the folder acts
+        exactly the same and is half the size (the checkpoints the repository ships).
+        """
         from safetensors.torch import save_file
 
         self._check_fitted()
@@ -472,10 +486,11 @@ class BasePolicy:
         (path / "config.json").write_text(json.dumps(jsonable(record), indent=2))
         save_file({k: v.detach().cpu().contiguous() for k, v in self.model_.state_dict().items()},
                   str(path / "model.safetensors"))
-        save_file({k: v.detach().cpu().contiguous() for k, v in self.raw_state_.items()},
-                  str(path / "model_raw.safetensors"))
+        if not inference_only:
+            save_file({k: v.detach().cpu().contiguous() for k, v in self.raw_state_.items()},
+                      str(path / "model_raw.safetensors"))
+            (path / "history.json").write_text(json.dumps(jsonable(self.history_)))
         (path / "normalizer.json").write_text(json.dumps(self.normalizer_.to_dict(), indent=2))
-        (path / "history.json").write_text(json.dumps(jsonable(self.history_)))
         import camp
         import diffusers
         import safetensors
@@ -573,6 +588,47 @@ class BasePolicy:
         self.__dict__.update(d)
         if hasattr(self, "model_"):
             self._init_inference()
+
+
+class _Snapshots:
+    """Saves the policy every ``every`` head steps (see ``fit(snapshot_every=...)``).
+
+    A snapshot is the policy with the EMA weights of that step, saved like the final one, so
+    that ``evaluate_policy`` takes its folder. The CPU time in ``snapshot.json`` counts this
+    process's time since the fit started, plus the previous snapshot's when a resumed fit
+    starts after one (an estimate across a stop: time lost to the stop is not counted).
+    """
+
+    def __init__(self, policy: "BasePolicy", root: Path, every: int, net: torch.nn.Module,
+                 normalizer: Any, cfg: dict, spec: dict) -> None:
+        self.policy, self.root, self.every = policy, root, every
+        self.net, self.normalizer, self.cfg, self.spec = net, normalizer, cfg, spec
+        self.t0, self.wall0 = time.process_time(), time.time()
+        done = sorted(root.glob("step_*/snapshot.json")) if root.exists() else []
+        last = json.loads(done[-1].read_text()) if done else {}
+        self.cpu_offset = float(last.get("cpu_s", 0.0))
+        self.wall_offset = float(last.get("wall_s", 0.0))
+        self.last_step = int(last.get("step", 0))
+
+    def __call__(self, step: int, ema: Any) -> None:
+        if step % self.every or step <= self.last_step:
+            return
+        folder = self.root / f"step_{step:07d}"
+        raw = {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+        was_training = self.net.training
+        ema.copy_to(self.net.parameters())
+        snap = copy.copy(self.policy)
+        snap.model_, snap.raw_state_, snap.normalizer_ = self.net, raw, self.normalizer
+        snap.config_, snap.spec_, snap.device_ = self.cfg, self.spec, resolve_device(self.policy.device)
+        snap.history_ = {"metrics": [], "summary": {"snapshot_step": step}}
+        self.net.eval()
+        snap.save(folder)
+        self.net.load_state_dict(raw)
+        self.net.train(was_training)
+        info = {"step": step, "cpu_s": self.cpu_offset + time.process_time() - self.t0,
+                "wall_s": self.wall_offset + time.time() - self.wall0}
+        (folder / "snapshot.json").write_text(json.dumps(info))
+        self.last_step = step
 
 
 def saved_folder(path: str | Path) -> Path:

@@ -92,7 +92,8 @@ def cosine_schedule(optimizer: torch.optim.Optimizer, warmup: int, total: int) -
     return get_cosine_schedule_with_warmup(optimizer, min(warmup, max(total // 10, 1)), total)
 
 
-def adamw(params: Any, lr: float, weight_decay: float) -> torch.optim.AdamW:
+def adamw(params: Any, lr: float, weight_decay: float,
+          betas: tuple[float, float] = (0.9, 0.999)) -> torch.optim.AdamW:
     """AdamW with the fused kernel where this torch has it (CPU since 2.4), else ``foreach``.
 
     Why: the update is a visible share of a small U-Net's step on one CPU thread. Per-tensor
@@ -100,9 +101,11 @@ def adamw(params: Any, lr: float, weight_decay: float) -> torch.optim.AdamW:
     49 -> 43 ms per step at batch 64 for the ``cpu`` preset's U-Net (``foreach`` vs fused).
     """
     try:
-        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, fused=True)
+        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, betas=betas,
+                                 fused=True)
     except (RuntimeError, TypeError, ValueError):
-        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, foreach=True)
+        return torch.optim.AdamW(params, lr=lr, weight_decay=weight_decay, betas=betas,
+                                 foreach=True)
 
 
 class Trainer:
@@ -133,6 +136,9 @@ class Trainer:
         self.logger, self.verbose = logger, verbose
         self.summary: dict[str, Any] = {}
         self.state = state
+        # called as ``snapshot(head_step, ema)`` after every head step (learning curves:
+        # :func:`camp.base.BasePolicy.fit`'s ``snapshot_every``); None takes none
+        self.snapshot = None
 
     def _random_steps(self) -> torch.Tensor:
         """``batch_size`` flat step indices drawn uniformly from the dataset."""

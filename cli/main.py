@@ -9,9 +9,12 @@ import click
 from cli import RESUME_HINT
 from cli.bench import bench
 from cli.collect import collect
+from cli.curve import curve
 from cli.eval import eval_cmd
+from cli.export import export
 from cli.replay import replay
 from cli.train import train
+from cli.video import video
 
 
 class _Group(click.Group):
@@ -59,10 +62,13 @@ def tasks(maniskill: bool) -> None:
 
 
 cli.add_command(collect)
+cli.add_command(curve)
 cli.add_command(eval_cmd)
+cli.add_command(export)
 cli.add_command(bench)
 cli.add_command(replay)
 cli.add_command(train)
+cli.add_command(video)
 
 if __name__ == "__main__":
     cli()

@@ -49,10 +49,13 @@ def _parse_overrides(pairs: tuple[str, ...]) -> dict:
               help="Data-parallel training on this many processes (torchrun; one GPU each "
                    "with CUDA): the batch is split between them, gradients are averaged, rank "
                    "0 writes the run folder.")
+@click.option("--snapshot-every", default=0, show_default=True, type=click.IntRange(min=0),
+              help="Save the policy every N head steps under RUN/snapshots/ (the points of a "
+                   "learning curve: camp-cli curve); 0 saves none.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def train(task: str, demos: str, method: str, preset: str, out: str | None, run_dir: str | None,
           seed: int, device: str, overrides: tuple[str, ...], num_processes: int,
-          quiet: bool) -> None:
+          snapshot_every: int, quiet: bool) -> None:
     """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/.
 
     The training state is saved in the run folder every few minutes and when stopped; the same
@@ -78,18 +81,28 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
         f"resume: the same command with --run-dir {folder}"
     if num_processes > 1 and "LOCAL_RANK" not in os.environ:
         _launch(num_processes, folder, task, demos, method, preset, seed, device, overrides,
-                quiet)
+                snapshot_every, quiet)
         return
     main = os.environ.get("RANK", "0") == "0"  # under torchrun, rank 0 speaks
     if main:
         click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
-    est.fit(dataset, run_dir=folder)
+    est.fit(dataset, run_dir=folder, snapshot_every=snapshot_every)
     if main:
-        click.echo(f"saved {folder / 'checkpoint'}")
+        _say_next(task, demos, folder, snapshot_every)
+
+
+def _say_next(task: str, demos: str, folder: Path, snapshot_every: int) -> None:
+    """Where the policy is and the commands that evaluate it."""
+    click.echo(f"saved {folder / 'checkpoint'}")
+    click.echo(f"evaluate it: camp-cli eval --task {task} --policy {folder / 'checkpoint'} "
+               f"--episodes 50 --demos {demos} --out {folder / 'eval.json'}")
+    if snapshot_every:
+        click.echo(f"its learning curve: camp-cli curve --task {task} --run {folder} "
+                   f"--out {folder / 'curve'}")
 
 
 def _launch(n: int, folder: Path, task: str, demos: str, method: str, preset: str, seed: int,
-            device: str, overrides: tuple[str, ...], quiet: bool) -> None:
+            device: str, overrides: tuple[str, ...], snapshot_every: int, quiet: bool) -> None:
     """Run this training on ``n`` processes under torchrun, all in the one run folder."""
     from camp.distributed import launch_command
 
@@ -97,6 +110,8 @@ def _launch(n: int, folder: Path, task: str, demos: str, method: str, preset: st
             preset, "--run-dir", str(folder), "--seed", str(seed), "--device", device]
     for pair in overrides:
         args += ["--set", pair]
+    if snapshot_every:
+        args += ["--snapshot-every", str(snapshot_every)]
     if quiet:
         args.append("--quiet")
     click.echo(f"training {method} ({preset}) on {n} processes (torchrun) -> {folder}")

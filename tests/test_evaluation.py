@@ -46,3 +46,24 @@ def test_another_episode_limit_is_applied_and_recorded():
     assert res.config["env_kwargs"]["max_episode_steps"] == 7
     with pytest.raises(ValueError, match="max_episode_steps"):
         evaluate_policy(_HoldStill(), "MemoryT/MultiGoals-v0", episodes=1, max_episode_steps=0)
+
+
+def test_side_by_side_video_runs_each_policy_on_the_same_episode(tmp_path):
+    """Two policies, one mp4 twice as wide as a panel; finished Multi-Goals regions are marked."""
+    import imageio.v2 as imageio
+    import numpy as np
+
+    import pusht_tasks
+    from camp.evaluation.video import mark_progress, side_by_side
+
+    out = side_by_side({"a": _HoldStill(), "b": _HoldStill()}, "MemoryT/MultiGoals-v0", 3,
+                       tmp_path / "ab.mp4", size=128)
+    assert set(out) == {"a", "b"} and out["a"].steps == out["b"].steps == 250
+    frame = imageio.get_reader(tmp_path / "ab.mp4").get_data(0)
+    assert frame.shape == (128, 2 * 128 + 6, 3)
+    env = pusht_tasks.make_env("MemoryT/MultiGoals-v0", render_mode="rgb_array", render_size=128)
+    env.reset(seed=0)
+    plain = env.render()
+    assert np.array_equal(mark_progress(plain, env), plain)  # nothing done yet: nothing drawn
+    env.unwrapped._done[1] = True
+    assert not np.array_equal(mark_progress(plain, env), plain)

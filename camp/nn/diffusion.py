@@ -32,12 +32,14 @@ class DiffusionHead(nn.Module):
         U-Net size (see :class:`camp.unet.ConditionalUnet1D`).
     num_train_timesteps, num_inference_steps
         DDPM steps (training) and DDIM steps (inference).
+    ddim_spacing
+        diffusers' ``timestep_spacing`` of the DDIM steps: ``"leading"`` or ``"trailing"``.
     """
 
     def __init__(self, action_dim: int, horizon: int, cond_dim: int,
                  down_dims: Sequence[int] = (256, 512, 1024), step_embed_dim: int = 128,
                  kernel_size: int = 5, n_groups: int = 8, num_train_timesteps: int = 100,
-                 num_inference_steps: int = 16) -> None:
+                 num_inference_steps: int = 16, ddim_spacing: str = "leading") -> None:
         super().__init__()
         self.action_dim, self.horizon = action_dim, horizon
         self.unet = ConditionalUnet1D(action_dim, cond_dim, down_dims, step_embed_dim,
@@ -48,7 +50,10 @@ class DiffusionHead(nn.Module):
         kw = dict(num_train_timesteps=num_train_timesteps, beta_schedule="squaredcos_cap_v2",
                   clip_sample=True, prediction_type="epsilon")
         self.train_scheduler = DDPMScheduler(**kw)
-        self.infer_scheduler = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **kw)
+        if ddim_spacing not in ("leading", "trailing"):
+            raise ValueError(f"ddim_spacing must be 'leading' or 'trailing', got {ddim_spacing!r}")
+        self.infer_scheduler = DDIMScheduler(set_alpha_to_one=True, steps_offset=0,
+                                             timestep_spacing=ddim_spacing, **kw)
         self.infer_scheduler.set_timesteps(num_inference_steps)
         self.num_train_timesteps = num_train_timesteps
 

@@ -68,10 +68,14 @@ class DiffusionEstimator(BasePolicy):
         U-Net size.
     num_train_timesteps, num_inference_steps
         DDPM and DDIM steps.
+    ddim_spacing
+        Where the DDIM steps sit among the training timesteps: ``"leading"`` (diffusers'
+        default: with 100 and 16 steps the first is t = 90, so sampling starts from noise the
+        network was trained to see at t = 90) or ``"trailing"`` (the first is t = 99).
     warmup_steps, finetune_steps
         Head steps: ``warmup_steps + finetune_steps`` (CAMP's frozen warm-up and finetuning).
-    lr, weight_decay
-        AdamW learning rate and weight decay of the head training.
+    lr, weight_decay, adam_betas
+        AdamW learning rate, weight decay and betas of the head training.
     batch_size
         Samples per head step.
     lr_warmup_steps, ema_power, log_every
@@ -93,10 +97,12 @@ class DiffusionEstimator(BasePolicy):
     n_groups: int | None = None
     num_train_timesteps: int | None = None
     num_inference_steps: int | None = None
+    ddim_spacing: str | None = None
     warmup_steps: int | None = None
     finetune_steps: int | None = None
     lr: float | None = None
     weight_decay: float | None = None
+    adam_betas: tuple | None = None
     batch_size: int | None = None
     lr_warmup_steps: int | None = None
     ema_power: float | None = None

@@ -149,7 +149,8 @@ class HeadTrainer(Trainer):
         for g in groups:
             for p in g["params"]:
                 p.requires_grad_(True)
-        opt = adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+        opt = adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"],
+                    betas=tuple(cfg.get("adam_betas", (0.9, 0.999))))
         sched = cosine_schedule(opt, cfg["lr_warmup_steps"], steps)
         saved = self.state.take("head") if self.state is not None else None
         start = 0
@@ -178,6 +179,8 @@ class HeadTrainer(Trainer):
             opt.step()
             sched.step()
             ema.step(net.parameters())
+            if self.snapshot is not None:
+                self.snapshot(step + 1, ema)
             mean.add(**{"train/loss_dp": loss_dp.item(), **self._record(batch)})
             self._log_if_due("train", step, steps, mean, sched, bar, ("dp", "train/loss_dp"),
                              {"train/frozen": float(batch.frozen)}, self._log_extra)
