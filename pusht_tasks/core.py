@@ -279,8 +279,13 @@ class Sim:
         Chipmunk's contact cache (warm-start impulses) is not part of the vector, so the steps that
         follow are deterministic but may differ by rounding from the original run's.
         """
-        s = np.asarray(state, dtype=np.float64)
         self.rebuild()
+        self.load_physical_state(state)
+
+    def load_physical_state(self, state: Sequence[float]) -> None:
+        """Set every body from a :meth:`physical_state` vector in the current space (no rebuild:
+        contact caches of earlier steps stay; the expert's rollouts use it between rebuilds)."""
+        s = np.asarray(state, dtype=np.float64)
         self.agent.position = (s[0], s[1])
         self.agent.velocity = (s[2], s[3])
         for i, b in enumerate(self.blocks):

@@ -358,19 +358,11 @@ class PushController:
 
     # --- rollouts ------------------------------------------------------------------------------
     def _load(self, state: np.ndarray, agent=None) -> None:
-        sim = self.sim
-        if agent is None:
-            sim.agent.position = (state[0], state[1])
-            sim.agent.velocity = (state[2], state[3])
-        else:
-            sim.agent.position = agent
-            sim.agent.velocity = (0.0, 0.0)
-        for i, b in enumerate(sim.blocks):
-            x, y, ang, vx, vy, w = state[4 + 6 * i: 10 + 6 * i]
-            b.angle = ang
-            b.position = (x, y)
-            b.velocity = (vx, vy)
-            b.angular_velocity = w
+        """The scene of ``state`` in the private sim, the pusher at rest at ``agent`` if given."""
+        self.sim.load_physical_state(state)
+        if agent is not None:
+            self.sim.agent.position = agent
+            self.sim.agent.velocity = (0.0, 0.0)
 
     def evaluate(self, state: np.ndarray, block: int, contact: Contact, cost: SimCost,
                  speed: float, start=None, horizon: int | None = None) -> tuple[float, int]:
