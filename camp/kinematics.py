@@ -17,6 +17,12 @@ same chain as ManiSkill's ``panda_v2``/``panda_v3`` URDFs whose ``panda_hand_tcp
 ``pd_ee_pose`` end effector. Another URDF (e.g. PyBullet's ``franka_panda/panda.urdf``) can be
 given with its end-effector link name.
 
+Two backends compute the same chain: numpy inputs go through :class:`NumpySerialChain` (the
+chain's transforms, read from pytorch-kinematics' parsed URDF, composed in numpy: ~0.1 ms per IK
+iteration at batch size 1, ten times less than pytorch-kinematics' own forward pass, which
+matters for a simulator that solves an IK in every control step), torch inputs through
+pytorch-kinematics. Both agree to 1e-12 (``tests/test_kinematics.py``).
+
 Euler angles follow ManiSkill's controller: ``"XYZ"`` in pytorch3d's convention,
 ``R = Rx(a) @ Ry(b) @ Rz(c)``; the first angle is returned in ``[0, 2 pi)`` so that a hand pointing
 down (a = pi) does not flip between +pi and -pi.
@@ -80,6 +86,148 @@ def euler_xyz_to_matrix(euler: torch.Tensor) -> torch.Tensor:
     return pk.euler_angles_to_matrix(euler, "XYZ")
 
 
+def _np_matrix_to_quaternion(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> quaternions ``(w, x, y, z)``: pytorch-kinematics' algorithm in numpy
+    (the best-conditioned of the four candidates, no sign normalization)."""
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    q_abs = np.sqrt(np.maximum(np.stack([1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
+                                         1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], axis=-1), 0.0))
+    cand = np.stack([
+        np.stack([q_abs[..., 0] ** 2, m21 - m12, m02 - m20, m10 - m01], axis=-1),
+        np.stack([m21 - m12, q_abs[..., 1] ** 2, m10 + m01, m02 + m20], axis=-1),
+        np.stack([m02 - m20, m10 + m01, q_abs[..., 2] ** 2, m12 + m21], axis=-1),
+        np.stack([m10 - m01, m20 + m02, m21 + m12, q_abs[..., 3] ** 2], axis=-1),
+    ], axis=-2) / (2.0 * np.maximum(q_abs, 0.1))[..., None]
+    best = q_abs.argmax(axis=-1)
+    return np.take_along_axis(cand, best[..., None, None], axis=-2)[..., 0, :]
+
+
+def _np_matrix_to_axis_angle(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> axis-angle vectors (..., 3), as pytorch-kinematics computes them.
+
+    pytorch-kinematics goes through the best-conditioned quaternion candidate. Where that is the
+    one built from the trace (every rotation below ~120 degrees, so every IK error but a wild
+    one), the vector is ``theta / (2 sin theta)`` times the skew part, computed here directly;
+    elsewhere it takes the quaternion route, so the two agree everywhere (tested).
+    """
+    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    diag = np.stack([m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], axis=-1)
+    if not np.all(tr >= 2.0 * diag.max(axis=-1) - tr):
+        q = _np_matrix_to_quaternion(m)
+        norms = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
+        half = np.arctan2(norms, q[..., :1])
+        angles = 2.0 * half
+        small = np.abs(angles) < 1e-6
+        ratio = np.where(small, 0.5 - angles * angles / 48.0, np.sin(half) / np.where(small, 1.0, angles))
+        return q[..., 1:] / ratio
+    v = np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+    s2 = np.linalg.norm(v, axis=-1, keepdims=True)  # 2 sin(theta)
+    theta = np.arctan2(s2, tr[..., None] - 1.0)
+    small = theta < 1e-6
+    return v * np.where(small, 0.5 + theta * theta / 12.0, theta / np.where(small, 1.0, s2))
+
+
+def _np_matrix_to_euler_xyz(r: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) -> XYZ Euler angles, first angle in ``[0, 2 pi)`` (:func:`matrix_to_euler_xyz`)."""
+    b = np.arcsin(np.clip(r[..., 0, 2], -1.0, 1.0))
+    a = np.arctan2(-r[..., 1, 2], r[..., 2, 2])
+    c = np.arctan2(-r[..., 0, 1], r[..., 0, 0])
+    return np.stack([np.remainder(a, 2 * np.pi), b, c], axis=-1)
+
+
+def _np_euler_xyz_to_matrix(e: np.ndarray) -> np.ndarray:
+    """XYZ Euler angles (..., 3) -> rotation matrices, ``R = Rx(a) @ Ry(b) @ Rz(c)`` (:func:`euler_xyz_to_matrix`)."""
+    ca, sa = np.cos(e[..., 0]), np.sin(e[..., 0])
+    cb, sb = np.cos(e[..., 1]), np.sin(e[..., 1])
+    cc, sc = np.cos(e[..., 2]), np.sin(e[..., 2])
+    return np.stack([
+        np.stack([cb * cc, -cb * sc, sb], axis=-1),
+        np.stack([ca * sc + sa * sb * cc, ca * cc - sa * sb * sc, -sa * cb], axis=-1),
+        np.stack([sa * sc - ca * sb * cc, sa * cc + ca * sb * sc, ca * cb], axis=-1),
+    ], axis=-2)
+
+
+def _np_quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(w, x, y, z)`` (..., 4) -> rotation matrices (..., 3, 3)."""
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([
+        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], axis=-1),
+        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
+        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
+    ], axis=-2)
+
+
+class NumpySerialChain:
+    """The forward kinematics and geometric Jacobian of a serial chain of revolute joints, in numpy.
+
+    Built from a pytorch-kinematics ``SerialChain`` (its parsed link and joint offsets and joint
+    axes), it composes the same transforms, in float64: the results agree with
+    pytorch-kinematics to rounding (~1e-15, tested). It exists for speed at small batch sizes:
+    every joint's transform is formed in one vectorized step and the chain is a run of 4x4
+    products, ~30 numpy calls per pass against pytorch-kinematics' ~1 ms of batched tensor code.
+
+    Parameters
+    ----------
+    chain : a serial chain whose movable joints are all revolute.
+    ee_link : the end-effector frame of ``chain``.
+    """
+
+    def __init__(self, chain: pk.SerialChain, ee_link: str):
+        fixed_before, axes, order = [], [], []
+        fixed = np.eye(4)
+        for f in chain.parents_indices[chain.frame_to_idx[ee_link]]:
+            f = int(f)
+            for off in (chain.link_offsets[f], chain.joint_offsets[f]):
+                if off is not None:
+                    fixed = fixed @ off.detach().cpu().double().numpy().reshape(4, 4)
+            kind, j = int(chain.joint_type_indices[f]), int(chain.joint_indices[f])
+            if kind == 1:  # revolute: the fixed transform since the previous joint, then the rotation
+                a = chain.axes[j].detach().cpu().double().numpy()
+                fixed_before.append(fixed)
+                axes.append(a / np.linalg.norm(a))
+                order.append(j)
+                fixed = np.eye(4)
+            elif kind != 0:
+                raise ValueError(f"NumpySerialChain handles revolute joints only; frame "
+                                 f"{chain.idx_to_frame[f]!r} has joint type {kind}")
+        if order != list(range(len(order))):
+            raise ValueError(f"the chain's joints are not in chain order: {order}")
+        self.n_joints = len(order)
+        self.fixed = np.stack(fixed_before)  # (n, 4, 4)
+        self.tail = fixed  # last joint's frame -> end effector
+        self.axes = np.stack(axes)  # (n, 3), each in its joint's frame
+        # skew(axis) per joint, for Rodrigues' formula
+        self._k = np.stack([np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]]) for a in self.axes])
+        self._k2 = self._k @ self._k
+
+    def forward(self, q: np.ndarray, jacobian: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Joint positions (B, n) -> end-effector rotations (B, 3, 3), positions (B, 3) and,
+        with ``jacobian``, geometric Jacobians (B, 6, n) (linear rows, then angular; base frame)."""
+        b, n = q.shape[0], self.n_joints
+        # every joint's rotation at once (Rodrigues: I + sin q K + (1 - cos q) K^2), then fixed @ rotation
+        joint = np.zeros((b, n, 4, 4))
+        joint[..., :3, :3] = np.eye(3) + np.sin(q)[..., None, None] * self._k + (1.0 - np.cos(q))[..., None, None] * self._k2
+        joint[..., 3, 3] = 1.0
+        local = self.fixed @ joint  # (B, n, 4, 4)
+        frames = np.empty((b, n, 4, 4))
+        t = local[:, 0]
+        frames[:, 0] = t
+        for i in range(1, n):
+            t = t @ local[:, i]
+            frames[:, i] = t
+        ee = t @ self.tail
+        rot, pos = ee[:, :3, :3], ee[:, :3, 3]
+        if not jacobian:
+            return rot, pos, None
+        ax = (frames[..., :3, :3] @ self.axes[..., None])[..., 0]  # (B, n, 3): joint axes, base frame
+        d = pos[:, None, :] - frames[..., :3, 3]
+        # ax x d, written out (np.cross costs more than the rest of the Jacobian at these sizes)
+        lin = ax[..., [1, 2, 0]] * d[..., [2, 0, 1]] - ax[..., [2, 0, 1]] * d[..., [1, 2, 0]]
+        return rot, pos, np.concatenate([lin, ax], axis=-1).transpose(0, 2, 1)
+
+
 class PandaKinematics:
     """Forward and inverse kinematics of the Panda arm's TCP in the robot base frame.
 
@@ -115,6 +263,10 @@ class PandaKinematics:
         if self._jac_links is not None:
             self._jac_axes = torch.stack([f.joint.axis for f in frames]).to(dtype=dtype, device=self.device)
         self._ee_link = ee_link
+        self._np = NumpySerialChain(self.chain, ee_link) if self._jac_links is not None and dtype == torch.float64 \
+            else None
+        self._np_lower = self.lower.cpu().numpy()
+        self._np_upper = self.upper.cpu().numpy()
 
     @property
     def n_joints(self) -> int:
@@ -142,14 +294,34 @@ class PandaKinematics:
         return m.reshape(*shape, 4, 4)
 
     # -------------------------------------------------------------------- forward kinematics
+    def _np_fk(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """TCP rotations (..., 3, 3) and positions (..., 3) by the numpy backend, or ``None`` where it does not apply."""
+        if self._np is None or isinstance(qpos, torch.Tensor):
+            return None
+        q = np.asarray(qpos, dtype=np.float64)
+        if q.shape[-1] != self.n_joints:
+            self._check_q(torch.as_tensor(q))
+        rot, pos, _ = self._np.forward(q.reshape(-1, self.n_joints))
+        return rot.reshape(*q.shape[:-1], 3, 3), pos.reshape(*q.shape[:-1], 3)
+
     def fk_matrix(self, qpos: ArrayLike) -> ArrayLike:
         """Joint positions (..., 7) -> TCP homogeneous transforms (..., 4, 4) in the base frame."""
+        fast = self._np_fk(qpos)
+        if fast is not None:
+            rot, pos = fast
+            m = np.zeros(pos.shape[:-1] + (4, 4))
+            m[..., :3, :3], m[..., :3, 3], m[..., 3, 3] = rot, pos, 1.0
+            return m
         q, is_np = self._in(qpos)
         self._check_q(q)
         return self._out(self._fk_matrix(q), is_np)
 
     def fk(self, qpos: ArrayLike) -> tuple[ArrayLike, ArrayLike]:
         """Joint positions (..., 7) -> TCP position (..., 3) and quaternion ``(w, x, y, z)`` (..., 4)."""
+        fast = self._np_fk(qpos)
+        if fast is not None:
+            quat = _np_matrix_to_quaternion(fast[0])
+            return fast[1], quat * np.where(quat[..., :1] < 0, -1.0, 1.0)
         q, is_np = self._in(qpos)
         self._check_q(q)
         m = self._fk_matrix(q)
@@ -159,6 +331,9 @@ class PandaKinematics:
 
     def fk_euler(self, qpos: ArrayLike) -> ArrayLike:
         """Joint positions (..., 7) -> TCP pose (..., 6): position and XYZ Euler angles."""
+        fast = self._np_fk(qpos)
+        if fast is not None:
+            return np.concatenate([fast[1], _np_matrix_to_euler_xyz(fast[0])], axis=-1)
         q, is_np = self._in(qpos)
         self._check_q(q)
         m = self._fk_matrix(q)
@@ -200,6 +375,9 @@ class PandaKinematics:
         q : (..., 7) joint positions within the joint limits.
         converged : (...,) bool, whether each target was reached within the tolerances.
         """
+        if self._np is not None and not any(isinstance(x, torch.Tensor) for x in (pos, rot, q_seed)):
+            return self._ik_np(np.asarray(pos, dtype=np.float64), np.asarray(rot, dtype=np.float64),
+                               np.asarray(q_seed, dtype=np.float64), max_iters, damping, pos_tol, rot_tol, max_step)
         p, is_np = self._in(pos)
         r, _ = self._in(rot)
         if r.shape[-1] == 3 and r.shape[-2:] != (3, 3):
@@ -229,6 +407,38 @@ class PandaKinematics:
             err = self._pose_error(q, p, r)
         conv = (err[:, :3].norm(dim=-1) < pos_tol * 10) & (err[:, 3:].norm(dim=-1) < rot_tol * 10)
         return self._out(q.reshape(*shape, self.n_joints), is_np), self._out(conv.reshape(shape), is_np)
+
+    def _ik_np(self, p: np.ndarray, r: np.ndarray, q: np.ndarray, max_iters: int, damping: float, pos_tol: float,
+               rot_tol: float, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`ik` on numpy inputs: the same iteration as the torch path, on :class:`NumpySerialChain`."""
+        if r.shape[-1] == 3 and r.shape[-2:] != (3, 3):
+            r = _np_euler_xyz_to_matrix(r)
+        elif r.shape[-1] == 4:
+            r = _np_quaternion_to_matrix(r / np.linalg.norm(r, axis=-1, keepdims=True))
+        shape = p.shape[:-1]
+        p, r = p.reshape(-1, 3), r.reshape(-1, 3, 3)
+        if q.shape[-1] != self.n_joints:
+            self._check_q(torch.as_tensor(q))
+        q = np.broadcast_to(q.reshape(-1, self.n_joints), (p.shape[0], self.n_joints)).copy()
+        damp = (damping ** 2) * np.eye(6)
+        measured = False
+        for _ in range(max_iters):
+            m_rot, m_pos, jac = self._np.forward(q, jacobian=True)
+            err = np.concatenate([p - m_pos, _np_matrix_to_axis_angle(r @ m_rot.transpose(0, 2, 1))], axis=-1)
+            done = (np.linalg.norm(err[:, :3], axis=-1) < pos_tol) & (np.linalg.norm(err[:, 3:], axis=-1) < rot_tol)
+            measured = bool(done.all())
+            if measured:
+                break
+            jt = jac.transpose(0, 2, 1)
+            dq = (jt @ np.linalg.solve(jac @ jt + damp, err[..., None]))[..., 0]
+            dq = dq * np.minimum(max_step / np.maximum(np.abs(dq).max(axis=-1, keepdims=True), 1e-12), 1.0)
+            dq[done] = 0.0
+            q = np.minimum(np.maximum(q + dq, self._np_lower), self._np_upper)
+        if not measured:
+            m_rot, m_pos, _ = self._np.forward(q)
+            err = np.concatenate([p - m_pos, _np_matrix_to_axis_angle(r @ m_rot.transpose(0, 2, 1))], axis=-1)
+        conv = (np.linalg.norm(err[:, :3], axis=-1) < pos_tol * 10) & (np.linalg.norm(err[:, 3:], axis=-1) < rot_tol * 10)
+        return q.reshape(*shape, self.n_joints), conv.reshape(shape)
 
     def _fk_and_jacobian(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """End-effector transforms (B, 4, 4) and geometric Jacobians (B, 6, n) from one FK pass."""

@@ -141,3 +141,36 @@ def test_one_pass_jacobian_matches_pytorch_kinematics(kin):
     m, jac = kin._fk_and_jacobian(q)
     torch.testing.assert_close(jac, kin.chain.jacobian(q), atol=1e-6, rtol=0)
     torch.testing.assert_close(m, kin.chain.forward_kinematics(q).get_matrix())
+
+
+def test_numpy_backend_matches_pytorch_kinematics(kin):
+    """numpy inputs go through the numpy chain (fast at batch size 1), torch inputs through
+    pytorch-kinematics: the same FK, Jacobian, rotation error and IK to rounding."""
+    import pytorch_kinematics as pk
+
+    from camp.kinematics import _np_matrix_to_axis_angle
+
+    qs = random_q(kin, 32, seed=7, margin=0.02)
+    m_np, m_t = kin.fk_matrix(qs), kin.fk_matrix(torch.as_tensor(qs)).numpy()
+    np.testing.assert_allclose(m_np, m_t, rtol=0, atol=1e-12)
+    p_np, q_np = kin.fk(qs)
+    p_t, q_t = kin.fk(torch.as_tensor(qs))
+    np.testing.assert_allclose(p_np, p_t.numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(q_np, q_t.numpy(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(kin.fk_euler(qs), kin.fk_euler(torch.as_tensor(qs)).numpy(), rtol=0, atol=1e-12)
+    _, _, jac_np = kin._np.forward(qs, jacobian=True)
+    _, jac_t = kin._fk_and_jacobian(torch.as_tensor(qs))
+    np.testing.assert_allclose(jac_np, jac_t.numpy(), rtol=0, atol=1e-12)
+    # rotation errors of every size, up to half turns (where pytorch-kinematics switches quaternion branch)
+    rel = (m_np[:, None, :3, :3] @ m_np[None, :, :3, :3].transpose(0, 1, 3, 2)).reshape(-1, 3, 3)
+    np.testing.assert_allclose(_np_matrix_to_axis_angle(rel), pk.matrix_to_axis_angle(torch.as_tensor(rel)).numpy(),
+                               rtol=0, atol=1e-9)
+    # IK: the same iterations from the same seeds, so the same solutions
+    rng = np.random.default_rng(8)
+    seeds = np.clip(qs + rng.normal(0, 0.1, qs.shape), kin.lower.numpy(), kin.upper.numpy())
+    for rot in (q_np, kin.fk_euler(qs)[:, 3:]):
+        q_a, ok_a = kin.ik(p_np, rot, seeds)
+        q_b, ok_b = kin.ik(torch.as_tensor(p_np), torch.as_tensor(rot), torch.as_tensor(seeds))
+        assert isinstance(q_a, np.ndarray) and isinstance(q_b, torch.Tensor)
+        np.testing.assert_allclose(q_a, q_b.numpy(), rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(ok_a, ok_b.numpy())
