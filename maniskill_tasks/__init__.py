@@ -16,7 +16,7 @@ MemoryManip/StackLego-v1        learning from failure           the block that s
 
 Use :func:`make_env` for the numpy/Gymnasium view (what ``check_env``, the experts, the CLI and
 the policies see) and :func:`make_expert` for the scripted expert. The simulator-free task
-definitions live in :mod:`maniskill_tasks.definitions`.
+definitions live in :mod:`memory_manip`.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from maniskill_tasks import (  # noqa: F401  (register the tasks)
     block_swap, button_lightbulb, find_soda, open_door, probe_insert, stack_lego, uncover_blocks,
 )
 from maniskill_tasks.adapter import ManiSkillAdapter
-from maniskill_tasks.experts import WaypointExpert
+from memory_manip.experts import WaypointExpert
 
 TASK_IDS: tuple[str, ...] = (
     "MemoryManip/FindSoda-v1",

@@ -1,7 +1,7 @@
 """The ManiSkill 3 binding shared by every Memory-Manip-Bench task.
 
 :class:`MemoryManipEnv` is a ManiSkill ``BaseEnv`` with what the tasks have in common: the table
-scene, the Panda with its wrist camera at :data:`~maniskill_tasks.definitions.common.ROBOT_BASE_POS`,
+scene, the Panda with its wrist camera at :data:`~memory_manip.common.ROBOT_BASE_POS`,
 a fixed third-person camera, sparse rewards, the hidden variable and task progress kept in the
 saved simulator state (``get_state_dict()["task"]``) so that ManiSkill's state save/restore and its
 ``replay_trajectory`` tool keep it, and numpy accessors (:meth:`proprio`, :meth:`visible_state`,
@@ -21,7 +21,7 @@ from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.scene_builder.table import TableSceneBuilder
 
-from maniskill_tasks.definitions.common import (
+from memory_manip.common import (
     GRIPPER_MAX_WIDTH,
     ROBOT_BASE_POS,
     ROBOT_HOME_QPOS,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -12,11 +10,11 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import block_swap as D
+from memory_manip import block_swap as D
 
 
 @register_env("MemoryManip/BlockSwap-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
-class BlockSwapEnv(MemoryManipEnv):
+class BlockSwapEnv(D.BlockSwapRules, MemoryManipEnv):
     """Block-Swap: exchange two cubes' places via a buffer, remembering where each started.
 
     **Description.** A red and a blue cube stand on the table at two places, A (towards -y) and B
@@ -55,12 +53,6 @@ class BlockSwapEnv(MemoryManipEnv):
     markers'); third camera in front of the row.
     """
 
-    FAILURE_NAME = "cube_off_table"
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    third_camera_eye = (0.45, 0.0, 0.4)
-    third_camera_target = (0.0, 0.0, 0.02)
-    third_camera_fov = np.deg2rad(50)
-
     def _build_task_scene(self, options: dict) -> None:
         self.red = actors.build_cube(self.scene, D.CUBE_HALF, [0.85, 0.1, 0.1, 1], "red_cube",
                                      initial_pose=sapien.Pose(p=[D.ROW_X, D.SLOT_Y[0], D.CUBE_HALF]))
@@ -70,9 +62,6 @@ class BlockSwapEnv(MemoryManipEnv):
                                               [0.95, 0.85, 0.2, 1], "buffer", body_type="kinematic",
                                               add_collision=False,
                                               initial_pose=sapien.Pose(p=[D.ROW_X, D.BUFFER_Y, 0.0005]))
-
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
 
     def _place_task_scene(self) -> None:
         ep = self.episode
@@ -86,19 +75,3 @@ class BlockSwapEnv(MemoryManipEnv):
     def cube_poses(self) -> tuple[np.ndarray, np.ndarray]:
         """World poses (position, quaternion wxyz; 7 each) of the red and the blue cube."""
         return _np(self.red.pose.raw_pose)[0], _np(self.blue.pose.raw_pose)[0]
-
-    def visible_state(self) -> np.ndarray:
-        red, blue = self.cube_poses()
-        return np.concatenate([red, blue, self.episode.slot_xy(2)])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        red, blue = self.cube_poses()
-        return {"success": D.is_success(red[:3], blue[:3], self.gripper_width(), self.episode),
-                "fail": D.is_failure(red[:3], blue[:3])}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"red_on_a": self.episode.red_on_a, "slots": np.asarray(self.episode.slots).tolist()}

@@ -9,7 +9,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import button_lightbulb as D
+from memory_manip import button_lightbulb as D
 
 _X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]  # turns SAPIEN's joint/cylinder x axis upright
 _GLASS_OFF = [0.78, 0.78, 0.8, 1.0]
@@ -57,10 +57,6 @@ class ButtonLightbulbEnv(D.ButtonLightbulbRules, MemoryManipEnv):
     short (in v0 a hand lagging on the way down could end the long press after 4 pressed steps,
     no activation); third camera in front of the bulbs.
     """
-
-    third_camera_eye = (0.5, 0.0, 0.35)
-    third_camera_target = (0.06, 0.0, 0.03)
-    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         panel_mat = sapien.render.RenderMaterial(base_color=[0.3, 0.32, 0.36, 1])

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -11,14 +9,14 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import find_soda as D
+from memory_manip import find_soda as D
 
 _X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]  # turns SAPIEN's cylinder x axis upright
 _YAW_PI = [0.0, 0.0, 0.0, 1.0]  # turns a prismatic joint's +x axis to -x (towards the robot)
 
 
 @register_env("MemoryManip/FindSoda-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
-class FindSodaEnv(MemoryManipEnv):
+class FindSodaEnv(D.FindSodaRules, MemoryManipEnv):
     """Find-Soda: find the soda can in one of three identical closed drawers.
 
     **Description.** A cabinet with three identical drawers (side by side, opening towards the
@@ -56,20 +54,10 @@ class FindSodaEnv(MemoryManipEnv):
     behind the arm, which hid the open drawer).
     """
 
-    N_SEARCH = D.N_DRAWERS
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    FAILURE_NAME = "reopened_empty_drawer"
-    # from the robot's side: pulled-out drawers face the robot
-    third_camera_eye = (0.25, -0.2, 0.7)
-    third_camera_target = (-0.02, 0.0, 0.03)
-    third_camera_fov = np.deg2rad(45)
-
     def _build_task_scene(self, options: dict) -> None:
         shell = sapien.render.RenderMaterial(base_color=[0.85, 0.85, 0.8, 1])
-        wood = sapien.render.RenderMaterial(base_color=[0.55, 0.75, 0.95, 1])
-        dark = sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.15, 1])
-        half_w = D.N_DRAWERS * D.PITCH / 2
-        depth = D.DRAWER_DEPTH + 0.01
+        mats = {"tray": sapien.render.RenderMaterial(base_color=[0.55, 0.75, 0.95, 1]),
+                "handle": sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.15, 1])}
 
         def box(link, centre, half, mat):
             pose = sapien.Pose(p=list(centre))
@@ -79,42 +67,22 @@ class FindSodaEnv(MemoryManipEnv):
         builder = self.scene.create_articulation_builder()
         root = builder.create_link_builder()
         root.set_name("cabinet")
-        box(root, (depth / 2, 0, 0.005), (depth / 2, half_w + 0.005, 0.005), shell)  # bottom plate
-        zt = D.CABINET_TOP_Z
-        box(root, (depth / 2, 0, sum(zt) / 2), (depth / 2, half_w + 0.005, (zt[1] - zt[0]) / 2), shell)  # top
-        box(root, (depth + 0.005, 0, zt[1] / 2), (0.005, half_w + 0.005, zt[1] / 2), shell)  # back wall
-        x0, dt = D.DIVIDER_FRONT_X, D.DIVIDER_THICKNESS
-        for i in range(D.N_DRAWERS + 1):
-            y = -half_w + i * D.PITCH
-            box(root, ((depth + x0) / 2, y, zt[0] / 2), ((depth - x0) / 2, dt / 2, zt[0] / 2), shell)  # dividers
+        for centre, half in D.cabinet_boxes():
+            box(root, centre, half, shell)
         for k in range(D.N_DRAWERS):
-            yk = (k - (D.N_DRAWERS - 1) / 2) * D.PITCH
             dr = builder.create_link_builder(root)
             dr.set_name(f"drawer_{k}")
-            hw, w, f0, f1 = D.DRAWER_WIDTH / 2, D.WALL, D.FLOOR_Z[0], D.FLOOR_Z[1]
-            wall_top = D.DRAWER_WALL_TOP
             # link frame = the cabinet frame translated to this drawer's centre line
-            box(dr, (D.DRAWER_DEPTH / 2, 0, (f0 + f1) / 2), (D.DRAWER_DEPTH / 2, hw, (f1 - f0) / 2), wood)  # floor
-            for side in (-1, 1):
-                box(dr, (D.DRAWER_DEPTH / 2, side * (hw - w / 2), (f1 + wall_top) / 2),
-                    (D.DRAWER_DEPTH / 2, w / 2, (wall_top - f1) / 2), wood)
-            box(dr, (D.DRAWER_DEPTH - w / 2, 0, (f1 + wall_top) / 2), (w / 2, hw, (wall_top - f1) / 2), wood)  # back
-            ft = D.FRONT_THICKNESS
-            box(dr, (-ft / 2, 0, (f0 + D.FRONT_TOP) / 2), (ft / 2, D.FRONT_HALF_WIDTH, (D.FRONT_TOP - f0) / 2),
-                wood)  # front panel
-            hx, hy, hz = D.HANDLE_HALF
-            box(dr, (-D.HANDLE_STANDOFF, 0, D.HANDLE_Z), (hx, hy, hz), dark)  # handle bar
-            post_len = D.HANDLE_STANDOFF - ft - hx
-            for side in (-1, 1):
-                box(dr, (-ft - post_len / 2, side * D.HANDLE_POST_Y, D.HANDLE_Z), (post_len / 2, 0.005, hz), dark)
+            for centre, half, part in D.drawer_boxes():
+                box(dr, centre, half, mats[part])
             dr.set_joint_name(f"slide_{k}")
             dr.set_joint_properties(
                 type="prismatic",
                 limits=[[0.0, D.TRAVEL]],
-                pose_in_parent=sapien.Pose(p=[0.0, yk, 0.0], q=_YAW_PI),
+                pose_in_parent=sapien.Pose(p=[0.0, D.drawer_offset(k), 0.0], q=_YAW_PI),
                 pose_in_child=sapien.Pose(q=_YAW_PI),
-                friction=0.1,
-                damping=5.0,
+                friction=D.DRAWER_FRICTION,
+                damping=D.DRAWER_DAMPING,
             )
         builder.initial_pose = sapien.Pose(p=[D.FRONT_X, 0.0, 0.0])
         self.cabinet = builder.build(name="cabinet", fix_root_link=True)
@@ -126,13 +94,6 @@ class FindSodaEnv(MemoryManipEnv):
         sb.initial_pose = sapien.Pose(p=[D.FRONT_X + D.SODA_X_IN_DRAWER, 0.0, 0.06])
         self.soda = sb.build(name="soda")
 
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
-
-    def _reset_progress(self) -> None:
-        self.status = np.zeros(D.N_DRAWERS, dtype=np.int64)
-        self.reopened = False
-
     def _place_task_scene(self) -> None:
         ep = self.episode
         self.cabinet.set_root_pose(Pose.create_from_pq(torch.tensor([[ep.front_x, ep.center_y, 0.0]])))
@@ -142,19 +103,6 @@ class FindSodaEnv(MemoryManipEnv):
         self.soda.set_linear_velocity(torch.zeros(1, 3))
         self.soda.set_angular_velocity(torch.zeros(1, 3))
 
-    def _after_control_step(self) -> None:
-        self.status, reopened = D.update_status(self.status, self.openings())
-        self.reopened = self.reopened or reopened
-
-    def _task_vectors(self) -> dict[str, np.ndarray]:
-        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
-                "reopened": np.array([float(self.reopened)])}
-
-    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
-        self.episode = D.FindSodaEpisode.from_vector(vecs["episode"])
-        self.status = np.round(vecs["status"]).astype(np.int64)
-        self.reopened = bool(vecs["reopened"][0] > 0.5)
-
     def openings(self) -> np.ndarray:
         """(3,) how far each drawer is pulled out (metres)."""
         return _np(self.cabinet.get_qpos())[0]
@@ -162,19 +110,3 @@ class FindSodaEnv(MemoryManipEnv):
     def soda_position(self) -> np.ndarray:
         """World position of the soda can's centre."""
         return _np(self.soda.pose.p)[0]
-
-    def visible_state(self) -> np.ndarray:
-        ep, p = self.episode, self.soda_position()
-        visible = D.soda_visible(p, ep)
-        return np.concatenate([self.openings(), p if visible else np.zeros(3), [float(visible)],
-                               [ep.front_x, ep.center_y]])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.openings(), self.episode), "fail": bool(self.reopened)}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"soda": self.episode.soda, "status": self.status.tolist(), "reopened": self.reopened}

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import sapien
 import torch
@@ -11,7 +9,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import open_door as D
+from memory_manip import open_door as D
 
 #: quaternion turning SAPIEN's cylinder x axis into the world's vertical z axis
 _X_TO_Z = [np.sqrt(0.5), 0.0, -np.sqrt(0.5), 0.0]
@@ -21,7 +19,7 @@ _X_TO_MINUS_Z = [np.sqrt(0.5), 0.0, np.sqrt(0.5), 0.0]
 
 
 @register_env("MemoryManip/OpenDoor-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
-class OpenDoorEnv(MemoryManipEnv):
+class OpenDoorEnv(D.OpenDoorRules, MemoryManipEnv):
     """Open-Door: pull three identical doors by their handles until the unlocked one swings open.
 
     **Description.** Three identical doors stand in a row in front of a Franka Panda, each on a
@@ -60,58 +58,35 @@ class OpenDoorEnv(MemoryManipEnv):
     closed fingers; its knob was decoration); cameras reframed.
     """
 
-    N_SEARCH = D.N_DOORS
-    HOME_FINGER_QPOS = D.HOME_FINGER_QPOS
-    third_camera_eye = (0.3, -0.3, 0.6)
-    third_camera_target = (0.0, 0.0, 0.05)
-    third_camera_fov = np.deg2rad(45)
-
     def _build_task_scene(self, options: dict) -> None:
         builder = self.scene.create_articulation_builder()
         root = builder.create_link_builder()
         root.set_name("door_frame")
         post_mat = sapien.render.RenderMaterial(base_color=[0.35, 0.35, 0.38, 1])
-        door_mat = sapien.render.RenderMaterial(base_color=[0.55, 0.75, 0.95, 1])
-        knob_mat = sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.15, 1])
-        h = D.DOOR_HEIGHT + D.DOOR_GAP
+        mats = {"door": sapien.render.RenderMaterial(base_color=[0.55, 0.75, 0.95, 1]),
+                "handle": sapien.render.RenderMaterial(base_color=[0.15, 0.15, 0.15, 1])}
+        for centre, radius, half_h in D.post_cylinders():
+            post = sapien.Pose(p=list(centre), q=_X_TO_Z)
+            root.add_cylinder_collision(pose=post, radius=radius, half_length=half_h)
+            root.add_cylinder_visual(pose=post, radius=radius, half_length=half_h, material=post_mat)
         for k in range(D.N_DOORS):
-            y_h = (k - (D.N_DOORS - 1) / 2) * D.DOOR_PITCH + D.DOOR_WIDTH / 2
-            post = sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h + D.POST_RADIUS, h / 2], q=_X_TO_Z)
-            root.add_cylinder_collision(pose=post, radius=D.POST_RADIUS, half_length=h / 2)
-            root.add_cylinder_visual(pose=post, radius=D.POST_RADIUS, half_length=h / 2, material=post_mat)
-        for k in range(D.N_DOORS):
-            y_h = (k - (D.N_DOORS - 1) / 2) * D.DOOR_PITCH + D.DOOR_WIDTH / 2
             door = builder.create_link_builder(root)
             door.set_name(f"door_{k}")
-            half = [D.DOOR_THICKNESS / 2, D.DOOR_WIDTH / 2 - 0.001, D.DOOR_HEIGHT / 2]
-            centre = sapien.Pose(p=[0.0, -D.DOOR_WIDTH / 2, D.DOOR_HEIGHT / 2])
-            door.add_box_collision(pose=centre, half_size=half)
-            door.add_box_visual(pose=centre, half_size=half, material=door_mat)
-            # the handle: a bar on two posts, a hook gap between bar and door
-            bar_x = -D.DOOR_THICKNESS / 2 - D.HANDLE_STANDOFF
-            bar_z = D.HANDLE_Z - D.DOOR_GAP
-            parts = [((bar_x, -D.HANDLE_FROM_HINGE, bar_z), D.HANDLE_HALF)]
-            for side in (-1, 1):
-                y = -D.HANDLE_FROM_HINGE + side * (D.HANDLE_HALF[1] - D.HANDLE_POST_HALF_Y)
-                parts.append(((-D.DOOR_THICKNESS / 2 - D.HOOK_GAP / 2, y, bar_z),
-                              (D.HOOK_GAP / 2, D.HANDLE_POST_HALF_Y, D.HANDLE_HALF[2])))
-            for c, hs in parts:
+            # the panel, then the handle: a bar on two posts, a hook gap between bar and door
+            for c, hs, part in D.door_boxes():
                 door.add_box_collision(pose=sapien.Pose(p=list(c)), half_size=list(hs))
-                door.add_box_visual(pose=sapien.Pose(p=list(c)), half_size=list(hs), material=knob_mat)
+                door.add_box_visual(pose=sapien.Pose(p=list(c)), half_size=list(hs), material=mats[part])
             door.set_joint_name(f"hinge_{k}")
             door.set_joint_properties(
                 type="revolute",
                 limits=[[0.0, D.MAX_ANGLE]],
-                pose_in_parent=sapien.Pose(p=[D.DOOR_THICKNESS / 2, y_h, D.DOOR_GAP], q=_X_TO_MINUS_Z),
+                pose_in_parent=sapien.Pose(p=list(D.hinge_offset(k)), q=_X_TO_MINUS_Z),
                 pose_in_child=sapien.Pose(q=_X_TO_MINUS_Z),
-                friction=0.05,
-                damping=0.5,
+                friction=D.HINGE_FRICTION,
+                damping=D.HINGE_DAMPING,
             )
         builder.initial_pose = sapien.Pose(p=[D.FRONT_X, 0.0, 0.0])
         self.doors = builder.build(name="doors", fix_root_link=True)
-
-    def definition_sample(self, rng: np.random.Generator, options: dict):
-        return D.sample_episode(rng, options)
 
     def _place_task_scene(self) -> None:
         ep = self.episode
@@ -128,17 +103,3 @@ class OpenDoorEnv(MemoryManipEnv):
     def door_angles(self) -> np.ndarray:
         """(3,) hinge angles of the doors (radians, 0 = closed)."""
         return _np(self.doors.get_qpos())[0]
-
-    def visible_state(self) -> np.ndarray:
-        ep = self.episode
-        return np.concatenate([self.door_angles(), [ep.front_x, ep.center_y]])
-
-    def _evaluate_np(self) -> dict[str, Any]:
-        return {"success": D.is_success(self.door_angles(), self.episode), "fail": False}
-
-    def expert_plan(self, order: np.ndarray) -> list:
-        """The definition's waypoint plan for this episode and search ``order``."""
-        return D.expert_plan(self.episode, order)
-
-    def privileged_info(self) -> dict[str, Any]:
-        return {"unlocked": self.episode.unlocked}

@@ -9,7 +9,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import probe_insert as D
+from memory_manip import probe_insert as D
 
 #: where the deep hole's plug is parked: far below the table, out of every camera's view
 _PARKED_Z = -1.0
@@ -55,10 +55,6 @@ class ProbeInsertEnv(D.ProbeInsertRules, MemoryManipEnv):
     **Version.** v1: third camera low in front of the fixture, so the peg's depth in a hole shows
     (how much of it stands above the rim).
     """
-
-    third_camera_eye = (0.45, 0.05, 0.25)
-    third_camera_target = (0.03, 0.0, 0.06)
-    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         wood = sapien.render.RenderMaterial(base_color=[0.75, 0.62, 0.45, 1])

@@ -9,7 +9,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import stack_lego as D
+from memory_manip import stack_lego as D
 
 
 @register_env("MemoryManip/StackLego-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
@@ -52,10 +52,6 @@ class StackLegoEnv(D.StackLegoRules, MemoryManipEnv):
     settled 7 micrometres elsewhere on the table within 15 steps, and one wrist pixel changed);
     third camera in front of the row, where a tipped block shows its tilt.
     """
-
-    third_camera_eye = (0.45, 0.0, 0.3)
-    third_camera_target = (0.0, 0.0, 0.04)
-    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         grey = sapien.render.RenderMaterial(base_color=[0.55, 0.55, 0.6, 1])

@@ -10,7 +10,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from maniskill_tasks.base import MemoryManipEnv, _np
-from maniskill_tasks.definitions import uncover_blocks as D
+from memory_manip import uncover_blocks as D
 
 
 @register_env("MemoryManip/UncoverBlocks-v1", max_episode_steps=D.MAX_EPISODE_STEPS)
@@ -47,10 +47,6 @@ class UncoverBlocksEnv(D.UncoverBlocksRules, MemoryManipEnv):
     front of the row, looking under a lifted cover (v0 looked down from above, and the wrist
     camera never sees under the cover it holds).
     """
-
-    third_camera_eye = (0.5, 0.0, 0.3)
-    third_camera_target = (0.0, 0.0, 0.04)
-    third_camera_fov = np.deg2rad(45)
 
     def _build_task_scene(self, options: dict) -> None:
         grey = sapien.render.RenderMaterial(base_color=[0.6, 0.62, 0.66, 1])

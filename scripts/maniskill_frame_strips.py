@@ -26,10 +26,10 @@ import numpy as np
 
 
 def definition_of(task_id: str):
-    """The definition module of a task id (``MemoryManip/FindSoda-v1`` -> ``definitions.find_soda``)."""
+    """The definition module of a task id (``MemoryManip/FindSoda-v1`` -> ``memory_manip.find_soda``)."""
     name = task_id.split("/")[-1].rsplit("-", 1)[0]
     snake = "".join("_" + c.lower() if c.isupper() else c for c in name).lstrip("_")
-    return importlib.import_module(f"maniskill_tasks.definitions.{snake}")
+    return importlib.import_module(f"memory_manip.{snake}")
 
 
 def strip_frames(task_id: str, seed: int) -> tuple[list[dict], list[str]]:

@@ -102,8 +102,8 @@ def test_euler_convention_and_wrap():
 
 
 def test_task_definitions_use_the_same_euler_convention():
-    from maniskill_tasks.definitions.common import euler_xyz_to_matrix as np_e2m
-    from maniskill_tasks.definitions.common import quat_to_euler_xyz
+    from memory_manip.common import euler_xyz_to_matrix as np_e2m
+    from memory_manip.common import quat_to_euler_xyz
 
     rng = np.random.default_rng(5)
     e = np.stack([rng.uniform(0, 2 * np.pi, 20), rng.uniform(-1.4, 1.4, 20), rng.uniform(-3, 3, 20)], -1)

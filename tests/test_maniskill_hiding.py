@@ -28,9 +28,9 @@ import numpy as np
 import pytest
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
-from maniskill_tasks.definitions import block_swap as BS  # noqa: E402
-from maniskill_tasks.definitions import checks  # noqa: E402
-from maniskill_tasks.definitions import (  # noqa: E402
+from memory_manip import block_swap as BS  # noqa: E402
+from memory_manip import checks  # noqa: E402
+from memory_manip import (  # noqa: E402
     button_lightbulb, find_soda, open_door, probe_insert, stack_lego, uncover_blocks,
 )
 

@@ -194,8 +194,8 @@ def test_open_door_opens_by_its_handle(envs):
     """A locked door resists the pull on its handle (the guarded pull times out, the door does not
     move); the unlocked one follows the hooked fingers: the hand stays in its handle's hook gap
     while the door swings open. A door cannot be pushed open (it opens towards the robot)."""
-    from maniskill_tasks.definitions import open_door as OD
-    from maniskill_tasks.definitions.common import base_to_world
+    from memory_manip import open_door as OD
+    from memory_manip.common import base_to_world
 
     env = envs["MemoryManip/OpenDoor-v1"]
     env.reset(seed=7)
@@ -218,7 +218,7 @@ def test_open_door_opens_by_its_handle(envs):
             hook = OD.hook_position(ep, order[-1], float(obs["state"][order[-1]]))
             assert np.linalg.norm(tcp[:2] - hook[:2]) < OD.HOOK_GAP / 2 + 0.005
     # pushing the unlocked door's front (v0's way of opening it) does not open it: it opens towards the robot
-    from maniskill_tasks.definitions.common import GRIPPER_CLOSED, Waypoint, WaypointFollower, world_to_base
+    from memory_manip.common import GRIPPER_CLOSED, Waypoint, WaypointFollower, world_to_base
 
     obs, info = env.reset(seed=7, options={"unlocked": 0})
     y = OD.hinge_position(ep, 0)[1] - 0.7 * OD.DOOR_WIDTH

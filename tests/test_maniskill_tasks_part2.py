@@ -9,10 +9,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
-from maniskill_tasks.definitions import button_lightbulb as BL  # noqa: E402
-from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
-from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
-from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
+from memory_manip import button_lightbulb as BL  # noqa: E402
+from memory_manip import probe_insert as PI  # noqa: E402
+from memory_manip import stack_lego as SL  # noqa: E402
+from memory_manip import uncover_blocks as UB  # noqa: E402
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
 from maniskill_helpers import flat_state, record_demo, rollout  # noqa: E402
 

@@ -12,10 +12,11 @@ memory of the first picture does.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 CUBE_HALF = 0.02
 MARKER_HALF = 0.035  # half side of the square buffer marker
@@ -129,6 +130,48 @@ def expert_plan(ep: BlockSwapEpisode, order: np.ndarray | None = None) -> list[W
     plan = _pick_place(a, buf, "cube on A") + _pick_place(b, a, "cube on B") + _pick_place(buf, b, "cube in buffer")
     plan.append(Waypoint(HOME_POS, HOME_EULER, GRIPPER_OPEN, tol=0.015, label="home"))
     return plan
+
+
+class BlockSwapRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides ``cube_poses()``
+    (the red and the blue cube's world poses, position and quaternion wxyz, 7 each) and
+    ``self.episode``; its simulator base class provides ``gripper_width()`` (metres).
+    """
+
+    FAILURE_NAME = "cube_off_table"
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: in front of the row
+    third_camera_eye = (0.45, 0.0, 0.4)
+    third_camera_target = (0.0, 0.0, 0.02)
+    third_camera_fov = np.deg2rad(50)
+    episode: BlockSwapEpisode
+
+    def cube_poses(self) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - provided by the binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> BlockSwapEpisode:
+        return sample_episode(rng, options)
+
+    def visible_state(self) -> np.ndarray:
+        """Both cubes' poses (2 x 7) and the buffer marker's xy (2); places A and B are not in it."""
+        red, blue = self.cube_poses()
+        return np.concatenate([red, blue, self.episode.slot_xy(2)])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        red, blue = self.cube_poses()
+        return {"success": is_success(red[:3], blue[:3], self.gripper_width(), self.episode),
+                "fail": is_failure(red[:3], blue[:3])}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode (``order`` is unused: nothing to search)."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"red_on_a": self.episode.red_on_a, "slots": np.asarray(self.episode.slots).tolist()}
 
 
 # ----------------------------------------------------------------------------- hiding and evidence

@@ -21,7 +21,7 @@ from itertools import permutations
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
 
 N_BUTTONS = 3
 PITCH = 0.1  # button (and bulb) centre-to-centre distance along y
@@ -196,6 +196,11 @@ class ButtonLightbulbRules:
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "repressed_wrong_button"
     MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: in front of the bulbs
+    third_camera_eye = (0.5, 0.0, 0.35)
+    third_camera_target = (0.06, 0.0, 0.03)
+    third_camera_fov = np.deg2rad(45)
     episode: ButtonLightbulbEpisode
 
     def depressions(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding

@@ -11,10 +11,11 @@ Re-opening a drawer that was already found empty is the task's failure mode.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
 
 N_DRAWERS = 3
 PITCH = 0.14  # drawer centre-to-centre distance along y
@@ -46,6 +47,7 @@ VISIBLE_OPENING = 0.05  # the soda can be seen once its drawer is out this far
 SODA_RADIUS = 0.022
 SODA_HALF_HEIGHT = 0.035
 SODA_X_IN_DRAWER = 0.045  # soda's x behind the front panel's back face when placed
+SODA_CLEARANCE = 0.001  # the can is placed this far above its drawer's floor and drops onto it
 FRONT_X = 0.08  # nominal world x of the cabinet front (the drawers' back face of the front panel)
 JITTER = 0.02
 MAX_EPISODE_STEPS = 350
@@ -102,7 +104,59 @@ def drawer_y(ep: FindSodaEpisode, k: int) -> float:
 
 def soda_position(ep: FindSodaEpisode) -> np.ndarray:
     """World position of the soda can's centre at reset (its drawer closed)."""
-    return np.array([ep.front_x + SODA_X_IN_DRAWER, drawer_y(ep, ep.soda), FLOOR_Z[1] + SODA_HALF_HEIGHT + 0.001])
+    return np.array([ep.front_x + SODA_X_IN_DRAWER, drawer_y(ep, ep.soda), FLOOR_Z[1] + SODA_HALF_HEIGHT + SODA_CLEARANCE])
+
+
+#: the drawers' slides: joint friction (N) and damping (N s/m), as SAPIEN takes them
+DRAWER_FRICTION = 0.1
+DRAWER_DAMPING = 5.0
+
+
+def drawer_offset(k: int) -> float:
+    """y of drawer ``k``'s centre line relative to the cabinet's (the cabinet frame's y)."""
+    return (k - (N_DRAWERS - 1) / 2) * PITCH
+
+
+def cabinet_boxes() -> list[tuple[tuple, tuple]]:
+    """The cabinet's fixed boxes ``(centre, half size)`` in its frame.
+
+    The frame's origin is on the table at the back face of the closed front panels, in the
+    middle of the row; +x points away from the robot. Bottom plate, top plate, back wall and
+    the dividers (which start :data:`DIVIDER_FRONT_X` behind the front panels).
+    """
+    half_w = N_DRAWERS * PITCH / 2
+    depth = DRAWER_DEPTH + 0.01
+    zt = CABINET_TOP_Z
+    boxes = [((depth / 2, 0, 0.005), (depth / 2, half_w + 0.005, 0.005)),  # bottom plate
+             ((depth / 2, 0, sum(zt) / 2), (depth / 2, half_w + 0.005, (zt[1] - zt[0]) / 2)),  # top
+             ((depth + 0.005, 0, zt[1] / 2), (0.005, half_w + 0.005, zt[1] / 2))]  # back wall
+    x0, dt = DIVIDER_FRONT_X, DIVIDER_THICKNESS
+    for i in range(N_DRAWERS + 1):
+        boxes.append((((depth + x0) / 2, -half_w + i * PITCH, zt[0] / 2), ((depth - x0) / 2, dt / 2, zt[0] / 2)))
+    return boxes
+
+
+def drawer_boxes() -> list[tuple[tuple, tuple, str]]:
+    """One drawer's boxes ``(centre, half size, part)`` in its frame, ``part`` ``"tray"`` or ``"handle"``.
+
+    The drawer's frame is the cabinet's moved to the drawer's centre line (:func:`drawer_offset`);
+    the drawer slides along -x (towards the robot) by its opening. Floor, side and back walls and
+    the front panel (the tray), then the handle bar and its two posts.
+    """
+    hw, w, f0, f1 = DRAWER_WIDTH / 2, WALL, FLOOR_Z[0], FLOOR_Z[1]
+    top, ft = DRAWER_WALL_TOP, FRONT_THICKNESS
+    boxes = [((DRAWER_DEPTH / 2, 0, (f0 + f1) / 2), (DRAWER_DEPTH / 2, hw, (f1 - f0) / 2), "tray")]  # floor
+    for side in (-1, 1):
+        boxes.append(((DRAWER_DEPTH / 2, side * (hw - w / 2), (f1 + top) / 2), (DRAWER_DEPTH / 2, w / 2, (top - f1) / 2),
+                      "tray"))
+    boxes.append(((DRAWER_DEPTH - w / 2, 0, (f1 + top) / 2), (w / 2, hw, (top - f1) / 2), "tray"))  # back
+    boxes.append(((-ft / 2, 0, (f0 + FRONT_TOP) / 2), (ft / 2, FRONT_HALF_WIDTH, (FRONT_TOP - f0) / 2), "tray"))  # front
+    hx, hy, hz = HANDLE_HALF
+    boxes.append(((-HANDLE_STANDOFF, 0, HANDLE_Z), (hx, hy, hz), "handle"))  # the bar
+    post_len = HANDLE_STANDOFF - ft - hx
+    for side in (-1, 1):
+        boxes.append(((-ft - post_len / 2, side * HANDLE_POST_Y, HANDLE_Z), (post_len / 2, 0.005, hz), "handle"))
+    return boxes
 
 
 # ----------------------------------------------------------------------------- task progress
@@ -167,6 +221,69 @@ def expert_plan(ep: FindSodaEpisode, order: np.ndarray) -> list[Waypoint]:
             Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home"),
         ]
     return plan
+
+
+class FindSodaRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class and provides ``openings()``
+    ((3,) how far each drawer is pulled out, metres), ``soda_position()`` ((3,) world position of
+    the can's centre) and ``self.episode``.
+    """
+
+    N_SEARCH = N_DRAWERS
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    FAILURE_NAME = "reopened_empty_drawer"
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: above the cabinet's far side, looking down at a pulled-out drawer past the hand
+    third_camera_eye = (0.25, -0.2, 0.7)
+    third_camera_target = (-0.02, 0.0, 0.03)
+    third_camera_fov = np.deg2rad(45)
+    episode: FindSodaEpisode
+
+    def openings(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def soda_position(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> FindSodaEpisode:
+        return sample_episode(rng, options)
+
+    def _reset_progress(self) -> None:
+        self.status = np.zeros(N_DRAWERS, dtype=np.int64)
+        self.reopened = False
+
+    def _after_control_step(self) -> None:
+        self.status, reopened = update_status(self.status, self.openings())
+        self.reopened = self.reopened or reopened
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
+                "reopened": np.array([float(self.reopened)])}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = FindSodaEpisode.from_vector(vecs["episode"])
+        self.status = np.round(vecs["status"]).astype(np.int64)
+        self.reopened = bool(vecs["reopened"][0] > 0.5)
+
+    def visible_state(self) -> np.ndarray:
+        """Drawer openings (3), the soda's position (3, zeros while unseen), its visibility flag (1), the cabinet's xy (2)."""
+        ep, p = self.episode, self.soda_position()
+        visible = soda_visible(p, ep)
+        return np.concatenate([self.openings(), p if visible else np.zeros(3), [float(visible)],
+                               [ep.front_x, ep.center_y]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.openings(), self.episode), "fail": bool(self.reopened)}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"soda": self.episode.soda, "status": self.status.tolist(), "reopened": self.reopened}
 
 
 # ----------------------------------------------------------------------------- hiding and evidence

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_COVERS = 3
 PITCH = 0.13  # cover centre-to-centre distance along y
@@ -173,6 +173,11 @@ class UncoverBlocksRules:
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "relifted_empty_cover"
     MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: low in front of the row, looking under a lifted cover
+    third_camera_eye = (0.5, 0.0, 0.3)
+    third_camera_target = (0.0, 0.0, 0.04)
+    third_camera_fov = np.deg2rad(45)
     episode: UncoverBlocksEpisode
 
     def cover_poses(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding

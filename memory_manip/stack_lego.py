@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_BLOCKS = 2
 BLOCK_HALF = 0.02  # the blocks are 4 cm cubes (their frame at the bottom face's centre)
@@ -219,6 +219,11 @@ class StackLegoRules:
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "retried_bad_block"
     MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: in front of the row, where a tipped block shows its tilt
+    third_camera_eye = (0.45, 0.0, 0.3)
+    third_camera_target = (0.0, 0.0, 0.04)
+    third_camera_fov = np.deg2rad(45)
     episode: StackLegoEpisode
 
     def block_poses(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
 
 N_HOLES = 3
 PEG_HALF = (0.01, 0.01, 0.05)  # the square peg (x, y, half length); its frame is at its centre
@@ -209,6 +209,11 @@ class ProbeInsertRules:
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "reprobed_hole"
     MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both
+    #: simulators: low in front of the fixture, where the peg's depth in a hole shows
+    third_camera_eye = (0.45, 0.05, 0.25)
+    third_camera_target = (0.03, 0.0, 0.06)
+    third_camera_fov = np.deg2rad(45)
     episode: ProbeInsertEpisode
 
     def peg_pose(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding

@@ -1,6 +1,6 @@
 """Simulator-free pieces shared by every Memory-Manip-Bench task definition.
 
-Both 3D bindings (ManiSkill/SAPIEN here, the PyBullet twin later) import this module, so it must
+Both 3D bindings (the ManiSkill/SAPIEN tasks and the PyBullet twin) import this module, so it must
 not import SAPIEN, ManiSkill or PyBullet: only numpy.
 
 Frames. The world frame has its origin on the table top (z = 0 is the table surface, +x points
@@ -148,7 +148,7 @@ def index_variable(key: str, n: int) -> tuple[Callable[..., list[dict]], Callabl
 
     ``hidden_options(ep=None)`` gives the reset options for every value (``[{key: 0}, ...]``; the
     layout stays the seed's); ``target_options(ep, k)`` the options under which alternative ``k``
-    is the right one. The hiding and evidence checks (:mod:`maniskill_tasks.definitions.checks`)
+    is the right one. The hiding and evidence checks (:mod:`memory_manip.checks`)
     call them.
     """
 

@@ -19,10 +19,11 @@ most three attempts.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from maniskill_tasks.definitions.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
 
 N_DOORS = 3
 DOOR_WIDTH = 0.11  # along y
@@ -132,6 +133,42 @@ def hook_position(ep: OpenDoorEpisode, k: int, angle: float = 0.0) -> np.ndarray
     return np.array([*door_point(ep, k, local, angle), HOOK_TCP_Z])
 
 
+#: the hinges: joint friction (N m) and damping (N m s/rad), as SAPIEN takes them
+HINGE_FRICTION = 0.05
+HINGE_DAMPING = 0.5
+
+
+def hinge_offset(k: int) -> np.ndarray:
+    """Door ``k``'s hinge axis in the row's frame (origin on the table at the doors' front faces,
+    in the middle of the row; +x away from the robot)."""
+    return np.array([DOOR_THICKNESS / 2, (k - (N_DOORS - 1) / 2) * DOOR_PITCH + DOOR_WIDTH / 2, DOOR_GAP])
+
+
+def post_cylinders() -> list[tuple[tuple, float, float]]:
+    """The fixed hinge posts ``(centre, radius, half height)`` in the row's frame (vertical cylinders)."""
+    h = DOOR_HEIGHT + DOOR_GAP
+    return [((DOOR_THICKNESS / 2, float(hinge_offset(k)[1]) + POST_RADIUS, h / 2), POST_RADIUS, h / 2)
+            for k in range(N_DOORS)]
+
+
+def door_boxes() -> list[tuple[tuple, tuple, str]]:
+    """One door's boxes ``(centre, half size, part)`` in its hinge frame, ``part`` ``"door"`` or ``"handle"``.
+
+    The hinge frame sits on the hinge axis at :func:`hinge_offset`, with the world's axes while
+    the door is closed; the door turns about -z (its free edge towards the robot) by its angle.
+    The panel (1 mm short of the next post), then the handle's bar and its two posts.
+    """
+    boxes = [((0.0, -DOOR_WIDTH / 2, DOOR_HEIGHT / 2), (DOOR_THICKNESS / 2, DOOR_WIDTH / 2 - 0.001, DOOR_HEIGHT / 2),
+              "door")]
+    bar_x, bar_z = -DOOR_THICKNESS / 2 - HANDLE_STANDOFF, HANDLE_Z - DOOR_GAP
+    boxes.append(((bar_x, -HANDLE_FROM_HINGE, bar_z), HANDLE_HALF, "handle"))
+    for side in (-1, 1):
+        y = -HANDLE_FROM_HINGE + side * (HANDLE_HALF[1] - HANDLE_POST_HALF_Y)
+        boxes.append(((-DOOR_THICKNESS / 2 - HOOK_GAP / 2, y, bar_z), (HOOK_GAP / 2, HANDLE_POST_HALF_Y, HANDLE_HALF[2]),
+                      "handle"))
+    return boxes
+
+
 def door_limits(ep: OpenDoorEpisode) -> np.ndarray:
     """(N_DOORS, 2) hinge limits: ``[0, MAX_ANGLE]`` for the unlocked door, ``[0, 0]`` for the others."""
     lim = np.zeros((N_DOORS, 2))
@@ -179,6 +216,45 @@ def expert_plan(ep: OpenDoorEpisode, order: np.ndarray) -> list[Waypoint]:
             Waypoint(HOME_POS, HOME_EULER, g, tol=0.015, label="home"),
         ]
     return plan
+
+
+class OpenDoorRules:
+    """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
+
+    A binding mixes this class in before its simulator base class, provides ``door_angles()``
+    ((3,) hinge angles, radians, 0 = closed) and ``self.episode``, and locks the hinges by
+    :func:`door_limits` in its ``_apply_hidden``.
+    """
+
+    N_SEARCH = N_DOORS
+    HOME_FINGER_QPOS = HOME_FINGER_QPOS
+    MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: third-person camera (world frame) and its vertical field of view, the same in both simulators
+    third_camera_eye = (0.3, -0.3, 0.6)
+    third_camera_target = (0.0, 0.0, 0.05)
+    third_camera_fov = np.deg2rad(45)
+    episode: OpenDoorEpisode
+
+    def door_angles(self) -> np.ndarray:  # pragma: no cover - provided by the simulator binding
+        raise NotImplementedError
+
+    def definition_sample(self, rng: np.random.Generator, options: dict) -> OpenDoorEpisode:
+        return sample_episode(rng, options)
+
+    def visible_state(self) -> np.ndarray:
+        """The doors' hinge angles (3) and the row's xy (2)."""
+        ep = self.episode
+        return np.concatenate([self.door_angles(), [ep.front_x, ep.center_y]])
+
+    def _evaluate_np(self) -> dict[str, Any]:
+        return {"success": is_success(self.door_angles(), self.episode), "fail": False}
+
+    def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
+        """The waypoint plan for this episode and search ``order``."""
+        return expert_plan(self.episode, order)
+
+    def privileged_info(self) -> dict[str, Any]:
+        return {"unlocked": self.episode.unlocked}
 
 
 # ----------------------------------------------------------------------------- hiding and evidence
