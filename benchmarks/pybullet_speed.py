@@ -4,12 +4,14 @@ Usage::
 
     python benchmarks/pybullet_speed.py [--state-steps 300] [--rgb-steps 40] [--task NAME ...] [--out speed.json]
 
-Each task is made through ``camp.envs.make_env`` twice, as ``MemoryManip/<Task>-v0`` (ManiSkill 3,
-``physx_cpu``, ``sapien_cpu`` rendering) and as ``MemoryManipBullet/<Task>-v0`` (the PyBullet
+Each task is made through ``camp.envs.make_env`` twice, as ``MemoryManip/<Task>-v1`` (ManiSkill 3,
+``physx_cpu``, ``sapien_cpu`` rendering) and as ``MemoryManipBullet/<Task>-v1`` (the PyBullet
 twin, TinyRenderer), and stepped with the same kind of action: the TCP's pose at reset plus a few
 centimetres of smooth noise. Rates exclude resets; ``rgb`` renders both 128x128 cameras. Both
 simulators run one after the other in one process with one thread, so they share the machine's
-load; measurements on a shared machine are noisy. The target is the twin at least as fast as
+load. Each rate is given per second of wall time and per second of the process's CPU time; on a
+shared machine the wall-time rates are noisy and the CPU-time rates are the comparison (the
+``state_ratio_cpu`` column: twin / ManiSkill). The target is the twin at least as fast as
 ManiSkill in state mode.
 """
 
@@ -22,9 +24,18 @@ import time
 import click
 import numpy as np
 
+#: the task version both simulators implement
+VERSION = 1
 
-def steps_per_second(task_id: str, obs_mode: str, steps: int, seed: int = 0) -> float:
-    """Time ``steps`` steps of ``task_id`` (no resets inside the timed loop)."""
+
+def steps_per_second(task_id: str, obs_mode: str, steps: int, seed: int = 0) -> tuple[float, float]:
+    """Steps per second of wall time and per second of this process's CPU time, over ``steps``
+    steps of ``task_id`` (no resets inside the timed loop).
+
+    The CPU-time rate counts the work of every thread of the process and none of the waiting for
+    a core, so on a shared machine it compares two simulators fairly where the wall-time rate
+    mostly measures the other jobs' load.
+    """
     from camp import envs
 
     env = envs.make_env(task_id, obs_mode=obs_mode, ignore_terminations=True, max_episode_steps=10 * steps)
@@ -32,13 +43,13 @@ def steps_per_second(task_id: str, obs_mode: str, steps: int, seed: int = 0) -> 
     obs, _ = env.reset(seed=seed)
     home = np.asarray(obs["proprio"], dtype=np.float64)
     offset = np.zeros(3)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         offset = 0.9 * offset + 0.1 * rng.uniform(-0.05, 0.05, 3)
         env.step(np.r_[home[:3] + offset, home[3:6], 1.0].astype(np.float32))
-    rate = steps / (time.perf_counter() - t0)
+    rates = steps / (time.perf_counter() - t0), steps / max(time.process_time() - c0, 1e-9)
     env.close()
-    return rate
+    return rates
 
 
 @click.command()
@@ -55,15 +66,21 @@ def main(state_steps: int, rgb_steps: int, tasks: tuple, out: str | None) -> Non
     import pybullet_franka
 
     names = tasks or tuple(t.split("/")[1].split("-")[0] for t in pybullet_franka.TASK_IDS)
+    for task_id in pybullet_franka.TASK_IDS:
+        if not task_id.endswith(f"-v{VERSION}"):
+            raise RuntimeError(f"{task_id} is not version {VERSION}: update VERSION in this script")
     rows = []
     for name in names:
         row = {"task": name}
         for sim, ns in (("maniskill", "MemoryManip"), ("bullet", "MemoryManipBullet")):
-            row[f"{sim}_state"] = steps_per_second(f"{ns}/{name}-v0", "state", state_steps)
+            task_id = f"{ns}/{name}-v{VERSION}"
+            row[f"{sim}_state"], row[f"{sim}_state_cpu"] = steps_per_second(task_id, "state", state_steps)
             if rgb_steps:
-                row[f"{sim}_rgb"] = steps_per_second(f"{ns}/{name}-v0", "rgb", rgb_steps)
+                row[f"{sim}_rgb"], row[f"{sim}_rgb_cpu"] = steps_per_second(task_id, "rgb", rgb_steps)
+        row["state_ratio_cpu"] = row["bullet_state_cpu"] / row["maniskill_state_cpu"]
         rows.append(row)
-        print(" | ".join([name] + [f"{k} {v:.1f}" for k, v in row.items() if k != "task"]), flush=True)
+        print(" | ".join([name] + [f"{k} {v:.2f}" if "ratio" in k else f"{k} {v:.1f}"
+                                   for k, v in row.items() if k != "task"]), flush=True)
     if out:
         with open(out, "w") as f:
             json.dump(rows, f, indent=2)

@@ -110,7 +110,7 @@ def task_package(task_id: str):
     if task_id in gym.registry:
         return SimpleNamespace(make_env=_make_gym_env, make_expert=_no_expert)
     raise ValueError(f"unknown task id {task_id!r}: ids look like 'MemoryT/MultiGoals-v0', "
-                     f"'MemoryManip/FindSoda-v0', 'MemoryManipBullet/StackLego-v0' (see `camp-cli "
+                     f"'MemoryManip/FindSoda-v1', 'MemoryManipBullet/StackLego-v1' (see `camp-cli "
                      f"tasks`), a registered ManiSkill 3 id such as 'PickCube-v1' (`camp-cli tasks "
                      f"--maniskill`) or a registered Gymnasium id")
 

@@ -1,17 +1,23 @@
 """The PyBullet Franka Panda twin of Memory-Manip-Bench.
 
 The same tasks as :mod:`maniskill_tasks`, from the same simulator-free definitions
-(:mod:`maniskill_tasks.definitions`), on PyBullet's Panda, with the same observation and action
+(:mod:`memory_manip`), on PyBullet's Panda, with the same observation and action
 interface. Importing the package registers the ids with Gymnasium:
 
 =====================================  ===================================
 id                                     twin of
 =====================================  ===================================
-MemoryManipBullet/UncoverBlocks-v0     MemoryManip/UncoverBlocks-v0
-MemoryManipBullet/ButtonLightbulb-v0   MemoryManip/ButtonLightbulb-v0
-MemoryManipBullet/ProbeInsert-v0       MemoryManip/ProbeInsert-v0
-MemoryManipBullet/StackLego-v0         MemoryManip/StackLego-v0
+MemoryManipBullet/FindSoda-v1          MemoryManip/FindSoda-v1
+MemoryManipBullet/OpenDoor-v1          MemoryManip/OpenDoor-v1
+MemoryManipBullet/BlockSwap-v1         MemoryManip/BlockSwap-v1
+MemoryManipBullet/UncoverBlocks-v1     MemoryManip/UncoverBlocks-v1
+MemoryManipBullet/ButtonLightbulb-v1   MemoryManip/ButtonLightbulb-v1
+MemoryManipBullet/ProbeInsert-v1       MemoryManip/ProbeInsert-v1
+MemoryManipBullet/StackLego-v1         MemoryManip/StackLego-v1
 =====================================  ===================================
+
+The ids keep the ManiSkill tasks' versions: a twin implements the same version of the task's
+definition.
 
 Use :func:`make_env` (or ``camp.envs.make_env`` with the id) and :func:`make_expert`.
 """
@@ -22,15 +28,19 @@ from typing import Any
 
 import gymnasium as gym
 
-from maniskill_tasks.experts import WaypointExpert
+from memory_manip.experts import WaypointExpert
 from pybullet_franka.base import BulletTaskEnv
+from pybullet_franka.block_swap import BlockSwapBullet
 from pybullet_franka.button_lightbulb import ButtonLightbulbBullet
+from pybullet_franka.find_soda import FindSodaBullet
+from pybullet_franka.open_door import OpenDoorBullet
 from pybullet_franka.probe_insert import ProbeInsertBullet
 from pybullet_franka.stack_lego import StackLegoBullet
 from pybullet_franka.uncover_blocks import UncoverBlocksBullet
 
 TASKS: dict[str, type[BulletTaskEnv]] = {
-    cls.TASK_ID: cls for cls in (UncoverBlocksBullet, ButtonLightbulbBullet, ProbeInsertBullet, StackLegoBullet)
+    cls.TASK_ID: cls for cls in (FindSodaBullet, OpenDoorBullet, BlockSwapBullet, UncoverBlocksBullet,
+                                 ButtonLightbulbBullet, ProbeInsertBullet, StackLegoBullet)
 }
 TASK_IDS: tuple[str, ...] = tuple(TASKS)
 

@@ -5,11 +5,11 @@ ManiSkill tasks' :class:`~maniskill_tasks.adapter.ManiSkillAdapter` (docs/archit
 same observation dicts, the same 7-D absolute TCP action in the robot base frame, ``info`` keys,
 ``ignore_terminations``, ``get_state()``/``set_state()`` with the hidden variable under ``"task"``,
 ``privileged_info()`` and ``recording_env_info()``. A task subclass mixes in the task's rules
-from :mod:`maniskill_tasks.definitions` (progress, visible state, success, failure, expert plan)
+from :mod:`memory_manip` (progress, visible state, success, failure, expert plan)
 and builds and places its bodies.
 
 World. The same frame as the ManiSkill tasks: z = 0 is the table top, the Panda's base at
-:data:`~maniskill_tasks.definitions.common.ROBOT_BASE_POS`; the table is a box of ManiSkill's
+:data:`~memory_manip.common.ROBOT_BASE_POS`; the table is a box of ManiSkill's
 table's collision size, the floor a plane 0.92 m below.
 
 Determinism. Every reset rebuilds the world from nothing (``resetSimulation``, ~0.07 s with the
@@ -29,8 +29,7 @@ import gymnasium as gym
 import numpy as np
 import pybullet as pb
 
-from maniskill_tasks.definitions.common import (
-    ROBOT_BASE_POS,
+from memory_manip.common import (
     ROBOT_HOME_QPOS,
     ROBOT_QPOS_NOISE,
     draw_episode,
@@ -43,13 +42,20 @@ OBS_MODES = ("state", "rgb")
 #: with 4 cm objects need it), 12 substeps per control step
 CONTROL_FREQ = 20
 SIM_FREQ = 240
+#: The constraint solver runs a fixed number of iterations (no early exit on a small residual).
+#: With PyBullet's default early exit (residual 1e-7) the iteration count depends on every
+#: contact in the world, so where the hidden block lies changed how the other, untouched covers
+#: of Uncover-Blocks settled: 5e-5 m and 1e-4 rad apart after 15 steps, and one of them crept
+#: on. Run to the end, resting objects settle the same to 1e-9 m; 30 iterations hold a peg
+#: pushed onto a hole's floor (20 let it sink into the floor).
+SOLVER_ITERATIONS = 30
+SOLVER_RESIDUAL_THRESHOLD = 0.0
 #: ManiSkill's table collision box (world frame): top at z = 0
 TABLE_HALF = (0.6045, 1.209, 0.9196429 / 2)
 TABLE_CENTER = (-0.12, 0.0, -0.9196429 / 2)
 #: the wrist camera in the ``panda_hand`` frame: ManiSkill's ``panda_wristcam`` camera_link
 WRIST_CAM_POS = np.array([0.0465, -0.02, 0.036])
 WRIST_CAM_FOV = 90.0
-THIRD_CAM_FOV = 70.0
 _LIGHT_DIR = (0.4, -0.3, 1.0)
 
 
@@ -91,8 +97,11 @@ class Shapes:
     ``kind`` in ``box`` (size: half extents), ``cylinder`` (size: radius, half length; axis z) or
     ``sphere`` (size: radius), ``offset`` its centre in the body frame, and ``collide=False`` for
     a part that is only seen. A body is one compound collision shape (one rigid body, so its
-    saved state is one pose). PyBullet keeps a body's pose at its centre of mass; :meth:`pose`
-    and :meth:`set_pose` speak of the body frame the parts were given in, as SAPIEN does.
+    saved state is one pose), in maximal coordinates (a ``btRigidBody``, not a one-link
+    multibody): contacts among such bodies go to Bullet's rigid-body solver, which is about half
+    as costly per step as the multibody one. PyBullet keeps a body's pose at its centre of mass;
+    :meth:`pose` and :meth:`set_pose` speak of the body frame the parts were given in, as SAPIEN
+    does.
     """
 
     def __init__(self, client: int):
@@ -101,8 +110,15 @@ class Shapes:
         self.com: dict[int, np.ndarray] = {}
 
     def body(self, parts: Sequence[tuple], pos: Sequence[float] = (0, 0, 0), density: float = 0.0,
-             friction: float = 0.8) -> int:
-        """A static (``density=0``) or dynamic rigid body made of ``parts``, its frame at ``pos``."""
+             friction: float = 0.8, mass_properties: tuple | None = None, maximal: bool = True) -> int:
+        """A static (``density=0``) or dynamic rigid body made of ``parts``, its frame at ``pos``.
+
+        ``mass_properties``: ``(mass, centre of mass in the body frame, principal moments)``
+        instead of what ``density`` gives the solid parts (a task whose bodies must weigh the
+        same whatever their hidden collision shape). ``maximal=False`` makes a one-link
+        multibody instead of a rigid body, for a body the fingers push into something stiff
+        (Probe-Insert's peg): its contacts are then solved with the hand's.
+        """
         c = self.client
         parts = [tuple(p) + (True,) * (5 - len(p)) for p in parts]
         solid = [p for p in parts if p[4]]
@@ -127,15 +143,21 @@ class Shapes:
         masses = np.array([density * _volume(p[0], p[1]) for p in solid]) if solid else np.zeros(0)
         mass = float(masses.sum())
         com = (masses[:, None] * np.array([p[2] for p in solid])).sum(0) / mass if mass > 0 else np.zeros(3)
+        if mass_properties is not None:
+            mass, com = float(mass_properties[0]), np.asarray(mass_properties[1], dtype=np.float64)
         uid = pb.createMultiBody(mass, col, vis, basePosition=list(np.asarray(pos, dtype=np.float64) + com),
-                                 baseInertialFramePosition=list(com), physicsClientId=c)
+                                 baseInertialFramePosition=list(com), useMaximalCoordinates=maximal,
+                                 physicsClientId=c)
         self.com[uid] = com
         if mass > 0:
             inertia = np.zeros(3)
             for p, m in zip(solid, masses):
                 d = np.asarray(p[2], dtype=np.float64) - com
                 inertia += _inertia(p[0], p[1], m) + m * (d @ d - d * d)
-            pb.changeDynamics(uid, -1, localInertiaDiagonal=list(inertia), physicsClientId=c)
+            if mass_properties is not None:
+                inertia = np.asarray(mass_properties[2], dtype=np.float64)
+            # the mass again: on a maximal-coordinate body, setting the inertia alone zeroes it
+            pb.changeDynamics(uid, -1, mass=mass, localInertiaDiagonal=list(inertia), physicsClientId=c)
         pb.changeDynamics(uid, -1, lateralFriction=friction, physicsClientId=c)
         return uid
 
@@ -182,8 +204,11 @@ class BulletTaskEnv(gym.Env):
     N_SEARCH: int = 0
     HOME_FINGER_QPOS: float = 0.04
     FAILURE_NAME: str | None = None
+    #: third-person camera placement (world frame) and vertical field of view (radians); every
+    #: task's rules mixin sets its own, the same as the ManiSkill task's
     third_camera_eye: tuple = (0.35, 0.45, 0.45)
     third_camera_target: tuple = (-0.05, 0.0, 0.05)
+    third_camera_fov: float = np.deg2rad(45)
     render_camera_eye: tuple = (0.5, 0.5, 0.45)
     render_camera_target: tuple = (-0.05, 0.0, 0.05)
 
@@ -278,7 +303,8 @@ class BulletTaskEnv(gym.Env):
         self.episode_key = int(key)
         noise, self.episode = draw_episode(key, self.definition_sample, self.robot_init_qpos_noise, options)
         pb.resetSimulation(physicsClientId=c)
-        pb.setPhysicsEngineParameter(fixedTimeStep=1.0 / SIM_FREQ, numSolverIterations=50,
+        pb.setPhysicsEngineParameter(fixedTimeStep=1.0 / SIM_FREQ, numSolverIterations=SOLVER_ITERATIONS,
+                                     solverResidualThreshold=SOLVER_RESIDUAL_THRESHOLD,
                                      deterministicOverlappingPairs=1, physicsClientId=c)
         pb.setGravity(0, 0, -9.81, physicsClientId=c)
         plane = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
@@ -368,8 +394,20 @@ class BulletTaskEnv(gym.Env):
 
     def third_rgb(self) -> np.ndarray:
         """The fixed third-person camera's image."""
-        return self._camera(self.third_camera_eye, self.third_camera_target, (0, 0, 1), THIRD_CAM_FOV,
-                            self.camera_size)
+        return self._camera(self.third_camera_eye, self.third_camera_target, (0, 0, 1),
+                            float(np.rad2deg(self.third_camera_fov)), self.camera_size)
+
+    def render_cameras(self) -> dict[str, np.ndarray]:
+        """The two observation cameras' RGB images now, ``{"third_rgb", "wrist_rgb"}``, in any ``obs_mode``.
+
+        The same pictures an ``obs_mode="rgb"`` env returns in its observation, rendered on demand
+        (the hiding and evidence checks of :mod:`memory_manip.checks` use it on state-mode envs).
+        """
+        return {"third_rgb": self.third_rgb(), "wrist_rgb": self.wrist_rgb()}
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """The observation of the current simulator state (what ``step`` would return), e.g. after :meth:`set_state`."""
+        return self._obs()
 
     def _obs(self) -> dict[str, np.ndarray]:
         proprio = self.proprio().astype(np.float32)
@@ -476,3 +514,74 @@ def urdf_file(text: str) -> str:
         tmp.write_text(text)
         tmp.replace(out)  # atomic, so parallel workers never read half a file
     return str(out)
+
+
+def _geometry_xml(kind: str, size: Sequence[float]) -> str:
+    if kind == "box":
+        return f'<box size="{2 * size[0]} {2 * size[1]} {2 * size[2]}"/>'
+    if kind == "cylinder":
+        return f'<cylinder radius="{size[0]}" length="{2 * size[1]}"/>'
+    return f'<sphere radius="{size[0]}"/>'
+
+
+def _link_xml(name: str, parts: Sequence[tuple], density: float) -> str:
+    """One URDF link of ``parts`` (as :class:`Shapes` takes them), its mass and inertia from ``density``."""
+    parts = [tuple(p) + (True,) * (5 - len(p)) for p in parts]
+    solid = [p for p in parts if p[4]]
+    masses = np.array([density * _volume(p[0], p[1]) for p in solid]) if solid else np.zeros(0)
+    mass = float(masses.sum())
+    com = (masses[:, None] * np.array([p[2] for p in solid])).sum(0) / mass if mass > 0 else np.zeros(3)
+    inertia = np.zeros(3)
+    for p, m in zip(solid, masses):
+        d = np.asarray(p[2], dtype=np.float64) - com
+        inertia += _inertia(p[0], p[1], m) + m * (d @ d - d * d)
+    xml = [f'<link name="{name}"><inertial><origin xyz="{com[0]} {com[1]} {com[2]}"/><mass value="{mass}"/>'
+           f'<inertia ixx="{inertia[0]}" iyy="{inertia[1]}" izz="{inertia[2]}" ixy="0" ixz="0" iyz="0"/></inertial>']
+    for i, (kind, size, centre, rgba, collide) in enumerate(parts):
+        origin = f'<origin xyz="{centre[0]} {centre[1]} {centre[2]}"/>'
+        geom = f"<geometry>{_geometry_xml(kind, size)}</geometry>"
+        xml.append(f'<visual>{origin}{geom}<material name="{name}_{i}"><color rgba="{" ".join(map(str, rgba))}"/>'
+                   f'</material></visual>')
+        if collide:
+            xml.append(f"<collision>{origin}{geom}</collision>")
+    xml.append("</link>")
+    return "".join(xml)
+
+
+def articulation_urdf(name: str, base_parts: Sequence[tuple], links: Sequence[dict], density: float = 1000.0) -> str:
+    """The URDF text of a fixed-base articulation built from :class:`Shapes`-style parts.
+
+    Parameters
+    ----------
+    name : the robot name.
+    base_parts : the static base link's parts (massless: the articulation is loaded with a fixed base).
+    links : one dict per moving link, each a child of the base: ``name``, ``parts``, ``type``
+        (``"prismatic"`` or ``"revolute"``), ``axis`` (in the base frame), ``origin`` (the joint's
+        position in the base frame; the link frame has the base's axes at joint position 0) and
+        ``limits`` ``(lower, upper)``.
+    density : kg/m^3 of the moving links' solid parts (1000, SAPIEN's default, as in the ManiSkill tasks).
+    """
+    xml = [f'<?xml version="1.0"?><robot name="{name}">', _link_xml("base", base_parts, 0.0)]
+    for link in links:
+        ox, oy, oz = link["origin"]
+        ax, ay, az = link["axis"]
+        lo, hi = link["limits"]
+        xml.append(_link_xml(link["name"], link["parts"], density))
+        xml.append(f'<joint name="{link["name"]}_joint" type="{link["type"]}"><parent link="base"/>'
+                   f'<child link="{link["name"]}"/><origin xyz="{ox} {oy} {oz}"/><axis xyz="{ax} {ay} {az}"/>'
+                   f'<limit lower="{lo}" upper="{hi}" effort="1000" velocity="10"/></joint>')
+    xml.append("</robot>")
+    return "".join(xml)
+
+
+def brake_joints(client: int, uid: int, joints: Sequence[int], friction: float, damping: float) -> None:
+    """Joint friction and viscous damping (SAPIEN's joint ``friction`` and ``damping``) for one substep.
+
+    A velocity motor towards rest whose force is capped at ``friction + damping * |velocity|``:
+    the constraint solver applies it implicitly, so it stays stable where an explicit damping
+    torque on a light door (inertia ~1e-3 kg m^2) would not at 240 Hz.
+    """
+    st = pb.getJointStates(uid, list(joints), physicsClientId=client)
+    forces = [friction + damping * abs(v[1]) for v in st]
+    pb.setJointMotorControlArray(uid, list(joints), pb.VELOCITY_CONTROL, targetVelocities=[0.0] * len(forces),
+                                 forces=forces, physicsClientId=client)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as pb
 
-from maniskill_tasks.definitions import button_lightbulb as D
+from memory_manip import button_lightbulb as D
 from pybullet_franka.base import BulletTaskEnv, urdf_file
 
 _GLASS_OFF = (0.78, 0.78, 0.8, 1.0)
@@ -37,10 +37,10 @@ def _panel_urdf() -> str:
 
 
 class ButtonLightbulbBullet(D.ButtonLightbulbRules, BulletTaskEnv):
-    """Button-Lightbulb on PyBullet's Panda: the twin of ``MemoryManip/ButtonLightbulb-v0``.
+    """Button-Lightbulb on PyBullet's Panda: the twin of ``MemoryManip/ButtonLightbulb-v1``.
 
     Everything the task is (layout, randomization, wiring, progress, activation, failure,
-    expert plan, visible state) comes from :mod:`maniskill_tasks.definitions.button_lightbulb`;
+    expert plan, visible state) comes from :mod:`memory_manip.button_lightbulb`;
     see :class:`maniskill_tasks.button_lightbulb.ButtonLightbulbEnv` for the task's description,
     hidden state and aliasing argument. Here the caps are prismatic joints of a URDF panel with
     the task's travel as joint limits; a spring force (the definition's stiffness and damping,
@@ -48,9 +48,7 @@ class ButtonLightbulbBullet(D.ButtonLightbulbRules, BulletTaskEnv):
     yellow (TinyRenderer has no emission).
     """
 
-    TASK_ID = "MemoryManipBullet/ButtonLightbulb-v0"
-    third_camera_eye = (0.3, -0.3, 0.4)
-    third_camera_target = (0.05, 0.0, 0.02)
+    TASK_ID = "MemoryManipBullet/ButtonLightbulb-v1"
 
     def _build_task_scene(self) -> None:
         c = self.client

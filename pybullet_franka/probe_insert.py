@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maniskill_tasks.definitions import probe_insert as D
+from memory_manip import probe_insert as D
 from pybullet_franka.base import BulletTaskEnv
 
 _WOOD = (0.75, 0.62, 0.45, 1)
@@ -16,18 +16,19 @@ _PEG_FRICTION = 1.5
 
 
 class ProbeInsertBullet(D.ProbeInsertRules, BulletTaskEnv):
-    """Probe-Insert on PyBullet's Panda: the twin of ``MemoryManip/ProbeInsert-v0``.
+    """Probe-Insert on PyBullet's Panda: the twin of ``MemoryManip/ProbeInsert-v1``.
 
     Layout, randomization, hidden deep hole, progress, success, failure and the expert plan come
-    from :mod:`maniskill_tasks.definitions.probe_insert`, the fixture's boxes and the plugs'
+    from :mod:`memory_manip.probe_insert`, the fixture's boxes and the plugs'
     size too; see :class:`maniskill_tasks.probe_insert.ProbeInsertEnv` for the description and
     the aliasing argument. The fixture and the plugs are static bodies; a shallow hole's plug
-    fills it up to its floor, the deep hole's plug is parked under the table.
+    fills it up to its floor, the deep hole's plug is parked under the table. The peg is a
+    one-link multibody, so its contacts are solved together with the fingers': as a rigid body
+    pushed onto a floor by the multibody hand it sank 1-2 cm into the floor and tipped in the
+    grasp (4 of 10 seeds failed).
     """
 
-    TASK_ID = "MemoryManipBullet/ProbeInsert-v0"
-    third_camera_eye = (0.3, -0.35, 0.35)
-    third_camera_target = (0.0, 0.0, 0.03)
+    TASK_ID = "MemoryManipBullet/ProbeInsert-v1"
 
     def _build_task_scene(self) -> None:
         self.fixture = self.shapes.body([("box", half, centre, _WOOD if solid else _DARK, solid)
@@ -35,7 +36,7 @@ class ProbeInsertBullet(D.ProbeInsertRules, BulletTaskEnv):
         self.plugs = [self.shapes.body([("box", D.PLUG_HALF, (0, 0, 0), (0, 0, 0, 0))], pos=(0, 0, _PARKED_Z - k))
                       for k in range(D.N_HOLES)]
         self.peg = self.shapes.body([("box", D.PEG_HALF, (0, 0, 0), _ORANGE)], density=_PEG_DENSITY,
-                                    friction=_PEG_FRICTION)
+                                    friction=_PEG_FRICTION, maximal=False)
 
     def _place_task_scene(self) -> None:
         ep = self.episode

@@ -1,11 +1,12 @@
 """The Franka Panda in PyBullet: model, joint-space drives and the absolute TCP target controller.
 
-The robot is ``pybullet_data``'s ``franka_panda/panda.urdf`` with one change: its
+The robot is ``pybullet_data``'s ``franka_panda/panda.urdf`` with two changes: its
 ``panda_grasptarget`` link (0.105 m in front of the hand) becomes ``panda_hand_tcp`` 0.1034 m in
 front of it, which is where ManiSkill's Panda has its TCP (the ``pd_ee_pose`` end effector) and
-what :class:`camp.kinematics.PandaKinematics` computes. The arm's joint origins and axes are the
-same in both URDFs, so the same joint positions give the same TCP pose in both simulators
-(``tests/test_pybullet_franka.py`` checks it to well under a millimetre).
+what :class:`camp.kinematics.PandaKinematics` computes; and the fingers collide as boxes with
+flat pads (:data:`FINGER_BOXES`) instead of the convex hulls of their meshes. The arm's joint
+origins and axes are the same in both URDFs, so the same joint positions give the same TCP pose
+in both simulators (``tests/test_pybullet_franka.py`` checks it to well under a millimetre).
 
 Control mirrors ManiSkill's ``pd_ee_pose`` at the same frequencies: once per control step the
 7-D action (TCP position and XYZ Euler angles in the robot base frame, gripper command) goes
@@ -13,7 +14,9 @@ through :meth:`camp.kinematics.PandaKinematics.ik`, seeded with the current join
 position targets; PyBullet's position motors then track them for the control step's physics
 substeps. The gripper command maps ``[-1, 1]`` linearly to finger targets ``[-0.01, 0.04]`` m per
 finger, as ManiSkill's Panda gripper controller does (a target below the closed limit keeps a
-grasp squeezed).
+grasp squeezed). As in ManiSkill, whose Panda links have gravity disabled, the links' weight is
+cancelled (joint torques from PyBullet's inverse dynamics, every substep), so the drives push
+with their PD force alone (:meth:`PandaRobot.before_substep`).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import pybullet as pb
 import pybullet_data
 
 from camp.kinematics import PandaKinematics
-from maniskill_tasks.definitions.common import GRIPPER_MAX_WIDTH, ROBOT_BASE_POS, gripper_state_from_width
+from memory_manip.common import GRIPPER_MAX_WIDTH, ROBOT_BASE_POS, gripper_state_from_width
 
 #: ManiSkill's TCP offset in front of ``panda_hand`` (pybullet_data's grasp target is at 0.105)
 TCP_OFFSET = 0.1034
@@ -45,10 +48,11 @@ FINGER_FORCE = 25.0
 #: position-motor gains of PyBullet's constraint-based drive (per physics substep)
 ARM_POSITION_GAIN = 0.3
 #: ManiSkill's arm drive stiffness (N m / rad). PyBullet's position motors are stiff constraints
-#: up to their force limit; capping that limit every substep at the gravity torque plus this
-#: stiffness times the joint error gives ManiSkill's compliance: a hand held back by an obstacle
-#: pushes with the force of a PD drive, not with the joints' full torque. The experts' guarded
-#: moves (a peg on a hole's floor, a finger on a button) rely on it.
+#: up to their force limit; capping that limit every substep at this stiffness times the joint
+#: error (the links' weight is cancelled separately, as ManiSkill disables the robot's gravity)
+#: gives ManiSkill's compliance: a hand held back by an obstacle pushes with the force of a PD
+#: drive, not with the joints' full torque. The experts' guarded moves (a peg on a hole's floor,
+#: a finger on a button) rely on it.
 ARM_STIFFNESS = 1e3
 ARM_DAMPING = 1e2  # ManiSkill's arm drive damping (N m s / rad): the cap also brakes a moving joint
 ARM_FORCE_MARGIN = 2.0
@@ -59,9 +63,28 @@ FINGER_LOWER, FINGER_UPPER = -0.01, 0.04
 FINGER_FRICTION = 1.5
 
 
+#: The fingers' collision boxes ``(centre, half size)`` in the left finger's frame (the right
+#: finger's mirror them in y): a flat pad where the finger's inner face is (its last 18 mm, the
+#: Panda's rubber pad) and a block for the rest, both inside the finger mesh's bounds. PyBullet
+#: would take the convex hull of the finger mesh, and a peg held between two hulls touches them
+#: along a line: pushed onto a hole's floor it turned about that line in the grasp, 7 degrees in
+#: one probe, and then missed the next hole. Box against box gives a four-point face contact.
+FINGER_BOXES = (((0.0, 0.007, 0.045), (0.0088, 0.007, 0.009)),
+                ((0.0, 0.0145, 0.018), (0.0105, 0.0115, 0.018)))
+
+
+def _finger_collision_xml(side: int) -> str:
+    out = []
+    for (x, y, z), (hx, hy, hz) in FINGER_BOXES:
+        out.append(f'<collision><origin rpy="0 0 0" xyz="{x} {side * y} {z}"/>'
+                   f'<geometry><box size="{2 * hx} {2 * hy} {2 * hz}"/></geometry></collision>')
+    return "".join(out)
+
+
 @functools.lru_cache(maxsize=1)
 def panda_urdf_path() -> Path:
-    """Path of the twin's Panda URDF: pybullet_data's, with its grasp target moved to ManiSkill's TCP.
+    """Path of the twin's Panda URDF: pybullet_data's, with its grasp target moved to ManiSkill's TCP
+    and box collision shapes for the fingers (:data:`FINGER_BOXES`).
 
     Written once per machine into the temporary directory (named by a hash of its text), with
     absolute mesh paths, so nothing is written into the installed packages.
@@ -74,6 +97,11 @@ def panda_urdf_path() -> Path:
     if n != 1:
         raise RuntimeError(f"{src} does not have the grasp-target joint this twin expects; pybullet==3.2.7 ships it")
     text = text.replace("panda_grasptarget", TCP_LINK)
+    for link, side in (("panda_leftfinger", 1), ("panda_rightfinger", -1)):
+        text, n = re.subn(rf'(<link name="{link}">.*?)<collision>.*?</collision>',
+                          lambda m: m.group(1) + _finger_collision_xml(side), text, count=1, flags=re.S)
+        if n != 1:
+            raise RuntimeError(f"{src} has no collision shape for {link}; pybullet==3.2.7 ships one")
     out = Path(tempfile.gettempdir()) / f"camp_panda_tcp_{hashlib.sha1(text.encode()).hexdigest()[:12]}.urdf"
     if not out.exists():
         tmp = out.with_suffix(f".{np.random.randint(1 << 30)}.tmp")
@@ -174,16 +202,27 @@ class PandaRobot:
         self._drive(np.asarray(q_target, dtype=np.float64), FINGER_LOWER + (g + 1.0) / 2.0 * (FINGER_UPPER - FINGER_LOWER))
 
     def before_substep(self) -> None:
-        """Cap the arm motors' forces at gravity plus a PD spring on the joint error (see :data:`ARM_STIFFNESS`)."""
+        """Cancel the links' weight and cap the arm motors' forces at a PD spring on the joint error.
+
+        ManiSkill's Panda has its links' gravity disabled (its ``balance_passive_force``), so its
+        PD drives push with the spring force alone. Here the links' gravity torques (PyBullet's
+        inverse dynamics at rest) are applied as joint torques on top of the position motors,
+        whose force is capped at :data:`ARM_STIFFNESS` times the joint error (see there). A cap
+        that had to hold the arm's weight as well would let the arm push down with twice its
+        weight (the motor stops holding and adds its cap): 60-100 N on a peg, which slipped up
+        between the fingers when it met a hole's floor.
+        """
         c = self.client
         st = pb.getJointStates(self.uid, self.joints, physicsClientId=c)
         q = [s[0] for s in st]
         v = np.abs([s[1] for s in st[:7]])
-        grav = np.abs(pb.calculateInverseDynamics(self.uid, q, [0.0] * 9, [0.0] * 9, physicsClientId=c)[:7])
+        grav = pb.calculateInverseDynamics(self.uid, q, [0.0] * 9, [0.0] * 9, physicsClientId=c)
         err = np.abs(self._q_target - np.asarray(q[:7]))
-        forces = np.minimum(ARM_FORCES, grav + ARM_STIFFNESS * err + ARM_DAMPING * v + ARM_FORCE_MARGIN)
+        forces = np.minimum(ARM_FORCES, ARM_STIFFNESS * err + ARM_DAMPING * v + ARM_FORCE_MARGIN)
         pb.setJointMotorControlArray(self.uid, self.arm, pb.POSITION_CONTROL, targetPositions=list(self._q_target),
                                      forces=list(forces), positionGains=[ARM_POSITION_GAIN] * 7, physicsClientId=c)
+        # the links' weight, added to the motors' (the torque is applied for the next stepSimulation only)
+        pb.setJointMotorControlArray(self.uid, self.joints, pb.TORQUE_CONTROL, forces=list(grav), physicsClientId=c)
 
     def _drive(self, q_arm: np.ndarray, finger: float) -> None:
         self._q_target = np.asarray(q_arm, dtype=np.float64).copy()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maniskill_tasks.definitions import stack_lego as D
+from memory_manip import stack_lego as D
 from pybullet_franka.base import BulletTaskEnv
 
 _GREY = (0.55, 0.55, 0.6, 1)
@@ -14,18 +14,16 @@ _BLOCK_FRICTION = 1.0
 
 
 class StackLegoBullet(D.StackLegoRules, BulletTaskEnv):
-    """Stack-Lego on PyBullet's Panda: the twin of ``MemoryManip/StackLego-v0``.
+    """Stack-Lego on PyBullet's Panda: the twin of ``MemoryManip/StackLego-v1``.
 
     Layout, randomization, the hidden stackable block, progress, success, failure, the blocks'
-    collision boxes and the expert plan come from :mod:`maniskill_tasks.definitions.stack_lego`;
+    collision boxes and the expert plan come from :mod:`memory_manip.stack_lego`;
     see :class:`maniskill_tasks.stack_lego.StackLegoEnv` for the description and the aliasing
     argument. The world is rebuilt at every reset, so the hidden variable picks which block gets
     the hollow collision bottom when the blocks are created; both look like the same cube.
     """
 
-    TASK_ID = "MemoryManipBullet/StackLego-v0"
-    third_camera_eye = (0.35, 0.0, 0.35)
-    third_camera_target = (-0.05, 0.0, 0.02)
+    TASK_ID = "MemoryManipBullet/StackLego-v1"
 
     def _build_task_scene(self) -> None:
         self.base = self.shapes.body([("box", D.BASE_HALF, (0, 0, D.BASE_HALF[2]), _GREY),
@@ -39,7 +37,9 @@ class StackLegoBullet(D.StackLegoRules, BulletTaskEnv):
             for i, p in enumerate(parts):
                 parts[i] = p[:3] + ((0, 0, 0, 0), True)
             parts.append(("box", (h, h, h), (0, 0, h), _GREEN, False))
-            self.blocks.append(self.shapes.body(parts, density=_BLOCK_DENSITY, friction=_BLOCK_FRICTION))
+            # the same mass and inertia for both, so the hidden bottom changes nothing but the contacts
+            self.blocks.append(self.shapes.body(parts, density=_BLOCK_DENSITY, friction=_BLOCK_FRICTION,
+                                                mass_properties=(D.BLOCK_MASS, (0, 0, h), D.block_inertia())))
         self._built_good = self.episode.good
 
     def _place_task_scene(self) -> None:

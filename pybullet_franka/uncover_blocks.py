@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pybullet as pb
 
-from maniskill_tasks.definitions import uncover_blocks as D
+from memory_manip import uncover_blocks as D
 from pybullet_franka.base import BulletTaskEnv
 
 _GREY = (0.6, 0.62, 0.66, 1)
@@ -15,17 +16,15 @@ _BLOCK_DENSITY = 1000.0
 
 
 class UncoverBlocksBullet(D.UncoverBlocksRules, BulletTaskEnv):
-    """Uncover-Blocks on PyBullet's Panda: the twin of ``MemoryManip/UncoverBlocks-v0``.
+    """Uncover-Blocks on PyBullet's Panda: the twin of ``MemoryManip/UncoverBlocks-v1``.
 
     Layout, randomization, the hidden cover, progress, success, failure, the covers' shape and
-    the expert plan come from :mod:`maniskill_tasks.definitions.uncover_blocks`; see
+    the expert plan come from :mod:`memory_manip.uncover_blocks`; see
     :class:`maniskill_tasks.uncover_blocks.UncoverBlocksEnv` for the description and the
     aliasing argument. Covers and block are free rigid bodies.
     """
 
-    TASK_ID = "MemoryManipBullet/UncoverBlocks-v0"
-    third_camera_eye = (0.35, 0.0, 0.4)
-    third_camera_target = (-0.05, 0.0, 0.02)
+    TASK_ID = "MemoryManipBullet/UncoverBlocks-v1"
 
     def _build_task_scene(self) -> None:
         parts = [("box", half, centre, _DARK if knob else _GREY) for centre, half, knob in D.cover_parts()]
@@ -37,6 +36,11 @@ class UncoverBlocksBullet(D.UncoverBlocksRules, BulletTaskEnv):
                              ((0, hy - w / 2, 0), (hx, w / 2, 0.003)), ((0, -hy + w / 2, 0), (hx, w / 2, 0.003))):
             parts.append(("box", half, centre, _GREY, False))
         self.covers = [self.shapes.body(parts, density=_COVER_DENSITY) for _ in range(D.N_COVERS)]
+        # friction anchors hold each of a resting cover's 16 wall contacts where it first touched:
+        # without them the solver's leftover friction turned a cover slowly about z (4e-5 rad in
+        # 100 steps), by an amount that changed with where the block lay
+        for cover in self.covers:
+            pb.changeDynamics(cover, -1, frictionAnchor=1, physicsClientId=self.client)
         h = D.BLOCK_HALF
         self.block = self.shapes.body([("box", (h, h, h), (0, 0, 0), _RED)], density=_BLOCK_DENSITY)
 
