@@ -20,6 +20,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from camp.evaluation.bench import progress_cell
 from camp.evaluation.rollouts import evaluate_policy, wilson_interval
 
 
@@ -75,7 +76,7 @@ def curve_point(info: dict, result: dict) -> dict[str, Any]:
 
 def write_curves(runs: dict[str, list[dict]], out: str | Path, title: str = "") -> dict[str, Path]:
     """Write ``out.json``, ``out.md`` (a table per run) and ``out.png`` (success and, where the
-    task has a coverage, mean max coverage against head steps and against CPU minutes)."""
+    task measures one, its progress against head steps and against CPU minutes)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     paths = {"json": out.with_suffix(".json"), "md": out.with_suffix(".md"),
@@ -83,31 +84,38 @@ def write_curves(runs: dict[str, list[dict]], out: str | Path, title: str = "") 
     paths["json"].write_text(json.dumps({"title": title, "runs": runs}, indent=2))
     lines = [f"# {title}" if title else "# Learning curves", ""]
     for name, pts in runs.items():
-        lines += [f"## {name}", "", "| head steps | CPU min | success [95% CI] | max coverage | "
-                  "coverage > 0.9 | failures |", "|---|---|---|---|---|---|"]
+        lines += [f"## {name}", "", "| head steps | CPU min | success [95% CI] | progress | "
+                  "failures |", "|---|---|---|---|---|"]
         for p in pts:
-            prog = p["progress"]
-            cov = f"{prog['coverage_max']:.3f}" if "coverage_max" in prog else "-"
-            near = (f"{100 * prog['success_coverage_0.9']:.0f}%"
-                    if "success_coverage_0.9" in prog else "-")
             fails = ", ".join(f"{k} {v}" for k, v in sorted(p["failures"].items())) or "-"
             lo, hi = p["ci95"]
             lines.append(f"| {p['step']} | {p['cpu_minutes']:.1f} | {100 * p['success_rate']:.0f} "
-                         f"[{100 * lo:.0f}, {100 * hi:.0f}] | {cov} | {near} | {fails} |")
+                         f"[{100 * lo:.0f}, {100 * hi:.0f}] | {progress_cell(p['progress'])} | "
+                         f"{fails} |")
         lines.append("")
     paths["md"].write_text("\n".join(lines))
     plot_curves(runs, paths["png"], title)
     return paths
 
 
+#: the progress measure a curve's second row draws: the first a task has (key, label, top)
+_PLOTTED_MEASURES = (("coverage_max", "mean max coverage", 1.0),
+                     ("goals_done_max", "mean goals reached", 3.0),
+                     ("blocks_placed_max", "mean blocks placed", 2.0),
+                     ("red_in_buffer_max", "red parked (share)", 1.0))
+
+
 def plot_curves(runs: dict[str, list[dict]], path: Path, title: str = "") -> Path:
-    """Success (with its interval) and mean max coverage against head steps and CPU minutes."""
+    """Success (with its interval) and the task's progress measure against head steps and CPU
+    minutes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    has_cov = any("coverage_max" in p["progress"] for pts in runs.values() for p in pts)
+    measure = next((m for m in _PLOTTED_MEASURES
+                    if any(m[0] in p["progress"] for pts in runs.values() for p in pts)), None)
+    has_cov = measure is not None
     nrows = 2 if has_cov else 1
     fig, axes = plt.subplots(nrows, 2, figsize=(11, 3.6 * nrows), squeeze=False)
     for name, pts in runs.items():
@@ -122,15 +130,15 @@ def plot_curves(runs: dict[str, list[dict]], path: Path, title: str = "") -> Pat
             line, = ax.plot(x, 100 * y, marker="o", label=name)
             ax.fill_between(x, 100 * lo, 100 * hi, alpha=0.15, color=line.get_color())
             if has_cov:
-                c = [p["progress"].get("coverage_max", np.nan) for p in pts]
+                c = [p["progress"].get(measure[0], np.nan) for p in pts]
                 axes[1, col].plot(x, c, marker="o", color=line.get_color(), label=name)
     for col, label in enumerate(("head steps", "CPU minutes")):
         axes[0, col].set_ylabel("success % (strict)")
         axes[0, col].set_ylim(0, 100)
         axes[-1, col].set_xlabel(label)
         if has_cov:
-            axes[1, col].set_ylabel("mean max coverage")
-            axes[1, col].set_ylim(0, 1)
+            axes[1, col].set_ylabel(measure[1])
+            axes[1, col].set_ylim(0, measure[2])
     axes[0, 0].legend(fontsize=8)
     if title:
         fig.suptitle(title)
