@@ -279,3 +279,17 @@ def test_gymnasium_ids_follow_the_documented_contract(tmp_path):
         envs.make_env("CartPole-v1")  # a Discrete action
     with pytest.raises(ValueError, match="only observation mode"):
         envs.make_env("Pendulum-v1", obs_mode="rgb")
+
+
+def test_a_policy_of_maniskill_files_is_evaluated_in_their_setup(rgb_file):
+    """Trained on ManiSkill's own 16x16 rgb, pd_joint_pos file, the policy is evaluated with
+    that control mode and camera size without being told."""
+    from camp.evaluation import evaluate_policy
+
+    est = camp.DiffusionPolicy(preset="smoke", seed=0, verbose=False, finetune_steps=2,
+                               warmup_steps=2).fit(rgb_file)
+    res = evaluate_policy(est, STOCK, episodes=1, obs_mode="rgb", progress=False,
+                          max_episode_steps=3)
+    assert res.config["env_kwargs"]["control_mode"] == "pd_joint_pos"
+    assert res.config["env_kwargs"]["sensor_configs"]["width"] == 16
+    assert res.episodes[0].steps == 3

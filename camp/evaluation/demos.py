@@ -281,8 +281,12 @@ def replay_episode(demos: str | Path, episode: int = 0, video: str | Path | None
     src = meta.get("source", {})
     task_id = src.get("task_id", ds.env_id)
     env_kwargs = dict(src.get("env_kwargs", {}))
-    if not src and ep.info.get("control_mode") and envs.is_stock_maniskill(task_id):
-        env_kwargs["control_mode"] = ep.info["control_mode"]  # a file of ManiSkill's own tools
+    if not src and envs.is_stock_maniskill(task_id):  # a file of ManiSkill's own tools
+        from camp.maniskill.stock import task_kwargs
+
+        env_kwargs = task_kwargs(meta["env_info"].get("env_kwargs"))
+        if ep.info.get("control_mode"):
+            env_kwargs["control_mode"] = ep.info["control_mode"]
     env = envs.make_env(task_id, obs_mode=src.get("obs_mode", "state"),
                         render_mode="rgb_array" if video else None, **env_kwargs)
     reset_kwargs = dict(ep.info.get("reset_kwargs") or {"seed": ep.seed})

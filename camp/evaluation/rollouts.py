@@ -303,8 +303,8 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
     policy
         A rollout policy (``reset``/``act``), an estimator with ``as_policy()``, or the folder of
         a saved one. A policy whose checkpoint records its task is refused on another task
-        (``allow_other_task``); for a stock ManiSkill task its control mode is the one of its
-        demonstrations unless ``env_kwargs`` names one.
+        (``allow_other_task``); for a stock ManiSkill task the env takes the control mode,
+        cameras and robot of its demonstrations where ``env_kwargs`` does not set them.
     seed
         Evaluation seeds are ``EVAL_SEED_OFFSET + seed + i``.
     exclude_seeds
@@ -332,10 +332,11 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
     """
     env_kwargs = dict(env_kwargs or {})
     rec = check_task(policy, env_id, allow_other_task)
-    if rec and envs.is_stock_maniskill(env_id) and "control_mode" not in env_kwargs:
-        mode = rec["env_kwargs"].get("control_mode")
-        if mode and envs.same_task(rec["env_id"], env_id):
-            env_kwargs["control_mode"] = mode  # the actions mean what they meant in the demos
+    if rec and envs.is_stock_maniskill(env_id) and envs.same_task(rec["env_id"], env_id):
+        from camp.maniskill.stock import task_kwargs
+
+        # the demos' control mode (what the actions mean), cameras and robot
+        env_kwargs = {**task_kwargs(rec["env_kwargs"]), **env_kwargs}
     num_envs = int(num_envs) if int(num_envs) > 1 else int(workers)
     if num_envs < 1:
         raise ValueError(f"num_envs must be >= 1, got {num_envs}")

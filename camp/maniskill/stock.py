@@ -75,6 +75,19 @@ def motion_planning_solutions() -> dict[str, Any]:
     return dict(MP_SOLUTIONS)
 
 
+#: recorded ManiSkill kwargs that describe the recording setup rather than the task: an env made
+#: again from a recording sets these itself
+_SETUP_KWARGS = ("obs_mode", "render_mode", "sim_backend", "render_backend", "reward_mode",
+                 "reconfiguration_freq", "human_render_camera_configs", "viewer_camera_configs",
+                 "max_episode_steps", "num_envs")
+
+
+def task_kwargs(recorded: dict) -> dict:
+    """The kwargs of a recording's ``env_info.env_kwargs`` that make the same task again
+    (control mode, camera configuration, robot, task options), for :class:`StockManiSkillEnv`."""
+    return {k: v for k, v in dict(recorded or {}).items() if k not in _SETUP_KWARGS}
+
+
 def _numpy_tree(x: Any) -> Any:
     """A batched (one env) torch/numpy tree without its batch dimension, as numpy."""
     if isinstance(x, dict):
