@@ -88,3 +88,34 @@ def test_batches_split_and_streams_derive_per_rank():
     assert r1["step"] == 7 and r1["rng"] != saved["rng"] and r1["rng"] != r2["rng"]
     assert not torch.equal(r1["gen"], saved["gen"])
     assert distributed.rank_streams(saved, 1)["rng"] == r1["rng"]  # derived, not random
+
+
+def test_a_stopped_fit_resumes_on_two_processes(demos, tmp_path, monkeypatch):
+    """The existing resume, across process counts: a single-process fit stopped by SIGINT goes
+    on from its saved state on 2 processes (every rank reads it), and ends once."""
+    from test_train_state import _sigint_after_log
+
+    from camp import CAMP
+    from camp.train_state import FILE_NAME
+
+    run = tmp_path / "run"
+    _sigint_after_log(monkeypatch, "train", 50)
+    with pytest.raises(KeyboardInterrupt, match="same run folder"):
+        CAMP(preset="smoke", seed=0, verbose=False, warmup_steps=100,
+             finetune_steps=100).fit(demos, run_dir=run)
+    monkeypatch.undo()
+    assert (run / FILE_NAME).exists()
+    res = subprocess.run([sys.executable, "-m", "cli.main", "train", "--task", "Synthetic/Cue-v0",
+                          "--demos", str(demos), "--method", "camp", "--preset", "smoke", "--set",
+                          "warmup_steps=100", "--set", "finetune_steps=100", "--run-dir", str(run),
+                          "--num-processes", "2"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "resuming head at step 50" in res.stdout + res.stderr  # rank 0 says it, once
+    assert (res.stdout + res.stderr).count("resuming") == 1
+    steps = [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()
+             if json.loads(line)["stage"] == "train"]
+    # logged on from step 50, never from the start again (step 100 is logged twice in any CAMP
+    # run: at the end of the warm-up and as a step)
+    assert steps == sorted(steps) and steps.count(50) == 1 and steps[-1] == 200 and 60 in steps
+    assert not (run / FILE_NAME).exists() and (run / "checkpoint" / "meta.json").exists()
