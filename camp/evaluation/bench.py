@@ -225,8 +225,10 @@ def _collect_whole(demos: Path, collect: Any) -> None:
     """Collect into a file of this process's own, then move it into place (the ``.h5`` first,
     then the ``.json`` that marks it complete)."""
     import os
+    import socket
 
-    tmp = demos.with_name(f".{demos.stem}.{os.getpid()}.h5")
+    # a name of this process's own, also among workers of several machines sharing the folder
+    tmp = demos.with_name(f".{demos.stem}.{socket.gethostname()}.{os.getpid()}.h5")
     collect(tmp)
     os.replace(tmp, demos)
     os.replace(json_path_for(tmp), json_path_for(demos))
