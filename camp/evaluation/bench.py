@@ -265,17 +265,20 @@ def command_args(cfg: BenchConfig) -> list[str]:
 
 def run_sharded(cfg: BenchConfig, n: int, progress: bool = False) -> dict:
     """Run the bench on ``n`` local worker processes (``camp-cli bench ... --shard i/n``, one
-    OpenMP thread each), then write the table from what they wrote."""
+    OpenMP thread and, unless ``cfg.workers`` says otherwise, one evaluation process each),
+    then write the table from what they wrote."""
     import os
     import subprocess
     import sys
 
     env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
     Path(cfg.out).mkdir(parents=True, exist_ok=True)
+    # the workers are the parallelism: each evaluates in one process unless told otherwise
+    worker_cfg = cfg if cfg.workers else BenchConfig(**{**cfg.__dict__, "workers": 1})
     procs = []
     for i in range(n):
         log = open(Path(cfg.out) / f"worker{i}.log", "a")
-        cmd = [sys.executable, "-m", "cli.main", "bench", *command_args(cfg),
+        cmd = [sys.executable, "-m", "cli.main", "bench", *command_args(worker_cfg),
                "--shard", f"{i}/{n}", *([] if progress else ["--quiet"])]
         procs.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
         _log(f"worker {i}/{n} started (log: {log.name})")
