@@ -149,23 +149,29 @@ def test_memory_manip_suite_runs_on_state_observations(tmp_path):
     assert "| MemoryManip/OpenDoor-v1 | " in (tmp_path / "summary.md").read_text()
 
 
-def test_workers_split_the_jobs_and_the_table_gathers_them(tmp_path, capsys):
-    """Two workers (--shard 0/2, 1/2) share one run folder: each runs its own (method, seed)
-    jobs, the demonstrations are collected once per worker that needs them and land whole, and
-    --table-only writes the table from what both wrote."""
-    cfg = BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
-                      methods=["dp"], n_demos=2, eval_episodes=1, train_seeds=[0, 1],
-                      obs_mode="keypoints", overrides={"finetune_steps": 10, "warmup_steps": 10})
-    name = "MemoryT_MultiGoals-v0__dp__2__s{}"
-    run_bench(dataclasses.replace(cfg, shard=(0, 2)), progress=False)
-    assert (tmp_path / "evals" / f"{name.format(0)}.json").exists()
-    assert not (tmp_path / "models" / name.format(1)).exists()
-    assert not (tmp_path / "summary.md").exists()  # a worker leaves the table to --table-only
-    demos = sorted(p.name for p in (tmp_path / "demos").iterdir())
-    assert demos == ["MemoryT_MultiGoals-v0__keypoints__2.h5", "MemoryT_MultiGoals-v0__keypoints__2.json"]
-    run_bench(dataclasses.replace(cfg, shard=(1, 2)), progress=False)
-    assert "demonstrations exist" in capsys.readouterr().out
-    summary = run_bench(dataclasses.replace(cfg, table_only=True), progress=False)
+def test_jobs_runs_local_workers_and_writes_the_table(tmp_path):
+    """`--jobs 2` starts two workers (--shard 0/2, 1/2) on one run folder: each runs its own
+    (method, seed) jobs, their demonstrations land whole, and the table gathers what both
+    wrote."""
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    res = CliRunner().invoke(cli, ["bench", "--preset", "smoke", "--out", str(tmp_path), "--task",
+                                   "MemoryT/MultiGoals-v0", "--method", "dp", "--demos", "2",
+                                   "--episodes", "1", "--train-seed", "0", "--train-seed", "1",
+                                   "--obs-mode", "keypoints", "--videos", "0", "--set",
+                                   "finetune_steps=10", "--set", "warmup_steps=10", "--jobs", "2",
+                                   "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert "| MemoryT/MultiGoals-v0 | " in res.output  # the table, from both workers' results
+    summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]["train_seeds"] == [0, 1]
+    logs = [(tmp_path / f"worker{i}.log").read_text() for i in (0, 1)]
+    assert "__s0: training" in logs[0] and "__s1: training" in logs[1]
+    assert "--workers 1" not in summary["command"]
+    assert sorted(p.name for p in (tmp_path / "demos").iterdir()) == [
+        "MemoryT_MultiGoals-v0__keypoints__2.h5", "MemoryT_MultiGoals-v0__keypoints__2.json"]
     with pytest.raises(ValueError, match="worker index"):
-        run_bench(dataclasses.replace(cfg, shard=(2, 2)), progress=False)
+        run_bench(BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, shard=(2, 2)),
+                  progress=False)
