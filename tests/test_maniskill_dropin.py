@@ -293,3 +293,36 @@ def test_a_policy_of_maniskill_files_is_evaluated_in_their_setup(rgb_file):
     assert res.config["env_kwargs"]["control_mode"] == "pd_joint_pos"
     assert res.config["env_kwargs"]["sensor_configs"]["width"] == 16
     assert res.episodes[0].steps == 3
+
+
+def test_cli_collects_trains_evaluates_and_replays_push_cube(tmp_path):
+    """The four commands a new user runs, on the second stock task of the issue (PushCube-v1,
+    motion-planned, in pd_ee_pose): eval takes the control mode from the checkpoint and reports
+    success_once and success_at_end, replay reproduces the recorded states."""
+    import json
+
+    from click.testing import CliRunner
+
+    from cli.main import cli
+
+    task, demos, model = "PushCube-v1", tmp_path / "push.h5", tmp_path / "model"
+    run = CliRunner().invoke
+    res = run(cli, ["collect", "--task", task, "--episodes", "2", "--out", str(demos),
+                    "--control-mode", "pd_ee_pose", "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert read_meta(demos)["episodes"][0]["control_mode"] == "pd_ee_pose"
+    res = run(cli, ["train", "--task", task, "--demos", str(demos), "--method", "dp", "--preset",
+                    "smoke", "--set", "warmup_steps=5", "--set", "finetune_steps=5",
+                    "--run-dir", str(model), "--quiet"])
+    assert res.exit_code == 0, res.output
+    res = run(cli, ["eval", "--task", task, "--policy", str(model), "--episodes", "2",
+                    "--max-steps", "4", "--ignore-terminations", "--demos", str(demos),
+                    "--out", str(tmp_path / "eval.json"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert "success_once" in res.output and "success_at_end" in res.output
+    result = json.loads((tmp_path / "eval.json").read_text())
+    assert result["config"]["env_kwargs"]["control_mode"] == "pd_ee_pose"
+    assert result["config"]["env_kwargs"]["ignore_terminations"] is True
+    assert [e["steps"] for e in result["episodes"]] == [4, 4]
+    res = run(cli, ["replay", "--demos", str(demos), "--episode", "1"])
+    assert res.exit_code == 0 and "replay exact, success True" in res.output, res.output
