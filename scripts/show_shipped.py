@@ -42,7 +42,7 @@ def main() -> int:
     row = {}
     for m in args.methods:
         res = evaluate_policy(folder / m, args.task, episodes=args.episodes,
-                              obs_mode=_obs_mode(folder / m), workers=args.workers,
+                              obs_mode=_obs_mode(folder / m), num_envs=args.workers,
                               out=out / f"{m}.json")
         d = res.to_dict()
         row[m] = {"success_rate": d["success_rate"], "ci95": d["ci95"],
