@@ -3,6 +3,8 @@ the cue POMDP, and the bench and CLI taking them."""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -217,7 +219,8 @@ def test_bench_and_cli_take_the_baselines(tmp_path):
     summary = run_bench(cfg, progress=False)
     for method in cfg.methods:
         row = summary["tasks"]["MemoryT/MultiGoals-v0"][method]
-        assert 0 <= row["success_rate"] <= 1
+        ev = json.loads((tmp_path / "bench" / "evals" / f"MemoryT_MultiGoals-v0__{method}__2__s0.json").read_text())
+        assert row["success_rate"] == ev["n_success"] / ev["n_episodes"] and ev["n_episodes"] == 1
         est = camp.load(tmp_path / "bench" / "models" / f"MemoryT_MultiGoals-v0__{method}__2__s0")
         assert est.config_["lr"] == 0.002
     act = camp.load(tmp_path / "bench" / "models" / "MemoryT_MultiGoals-v0__act__2__s0")

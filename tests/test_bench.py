@@ -17,7 +17,10 @@ def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
                       obs_mode="keypoints", overrides={"lr": 0.002})
     summary = run_bench(cfg, progress=False)
     row = summary["tasks"]["MemoryT/MultiGoals-v0"]["dp"]
-    assert row["n_demos"] == 2 and row["train_seeds"] == [0] and 0 <= row["success_rate"] <= 1
+    assert row["n_demos"] == 2 and row["train_seeds"] == [0]
+    evaluation = json.loads((tmp_path / "evals" / "MemoryT_MultiGoals-v0__dp__2__s0.json").read_text())
+    assert row["success_rate"] == evaluation["n_success"] / evaluation["n_episodes"]
+    assert evaluation["n_success"] == sum(e["success"] for e in evaluation["episodes"])
     assert row["paper"] == 56.0
     assert summary["command"].startswith("camp-cli bench --suite memory-t --preset smoke")
     assert "--obs-mode keypoints --set lr=0.002" in summary["command"]

@@ -328,3 +328,26 @@ def test_code_norm_scales_the_code_and_old_checkpoints_load(data, tmp_path):
     assert not isinstance(old.model_.code[-1], torch.nn.LayerNorm)
     obs = cue_observations(1)[:8]
     np.testing.assert_array_equal(_rollout(old, obs)[0], _rollout(plain, obs)[0])
+
+
+def test_the_memory_code_conditions_the_head(fitted):
+    """Same observation, step and noise, two memory states with different codes: the planned
+    actions differ (the head listens to the memory), and the same state replans the same."""
+    obs = {"state": cue_observations(1)[8]}
+    rng = np.random.default_rng(0)
+    runs = []
+    for _ in range(20):
+        state = fitted.initial_state(1)
+        state["t"][:] = 8
+        for k in ("h", "c", "pending"):
+            state[k][:] = rng.normal(0.0, 1.0, state[k].shape)
+        action, after = fitted.predict(obs, state)
+        with torch.no_grad():
+            _, _, code = fitted.model_.memory_code(torch.as_tensor(after["h"][:, -1]))
+        runs.append((int(code[0]), action, state))
+        if len({c for c, _, _ in runs}) >= 2:
+            break
+    (code_a, act_a, state_a), (code_b, act_b, _) = runs[0], next(r for r in runs if r[0] != runs[0][0])
+    assert code_a != code_b
+    assert not np.allclose(act_a, act_b, atol=1e-4)
+    np.testing.assert_array_equal(fitted.predict(obs, state_a)[0], act_a)

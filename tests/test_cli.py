@@ -79,7 +79,8 @@ def test_train_and_eval_a_smoke_policy(demos, tmp_path):
                               "--seed", "0", "--out", str(out), "--demos", str(demos), "--quiet"])
     assert res.exit_code == 0, res.output
     r = json.loads(out.read_text())
-    assert 0.0 <= r["success_rate"] <= 1.0 and len(r["ci95"]) == 2
+    assert r["success_rate"] == sum(e["success"] for e in r["episodes"]) / 2 == r["n_success"] / 2
+    assert f"success {100 * r['success_rate']:.1f}%" in res.output
     assert [e["seed"] for e in r["episodes"]] == [1_000_000, 1_000_001]
     assert all(e["steps"] > 0 for e in r["episodes"])
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from camp.evaluation import EVAL_SEED_OFFSET, evaluate_policy, wilson_interval
+from camp.evaluation import EVAL_SEED_OFFSET, EpisodeResult, evaluate_policy, wilson_interval
 
 
 def test_wilson_interval_known_values():
@@ -67,3 +67,137 @@ def test_side_by_side_video_runs_each_policy_on_the_same_episode(tmp_path):
     assert np.array_equal(mark_progress(plain, env), plain)  # nothing done yet: nothing drawn
     env.unwrapped._done[1] = True
     assert not np.array_equal(mark_progress(plain, env), plain)
+
+
+# ------------------------------------------------------------------ outcomes a user relies on
+import json  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import pusht_tasks  # noqa: E402
+from camp.evaluation import EvalResult  # noqa: E402
+
+TASK = "MemoryT/MultiGoals-v0"
+
+
+class _ExpertTwin:
+    """A scripted policy: the task's expert acting in a twin of the evaluated env.
+
+    ``reset(seed)`` resets the twin with the episode's seed, so the twin follows the evaluated
+    env step for step (the test checks every observation). With ``forget_seeds`` the twin's
+    progress is wiped on those episodes once the first region is done and left, and a fresh
+    expert starts over: a memoryless policy, which goes back to that region (Multi-Goals'
+    ``repeated_goal``, the failure the tables count).
+    """
+
+    def __init__(self, forget_seeds=()):
+        self.forget_seeds = set(forget_seeds)
+        self.steps = {}
+
+    def reset(self, seed=None):
+        self.seed = seed
+        self.env = pusht_tasks.make_env(TASK)
+        self.obs, self.info = self.env.reset(seed=seed)
+        self.expert = pusht_tasks.make_expert(self.env)
+        self.expert.reset(seed=0)
+        self.forgot = False
+        self.steps[seed] = 0
+
+    def act(self, obs):
+        np.testing.assert_array_equal(obs, self.obs)  # the twin shows what the evaluated env does
+        u = self.env.unwrapped
+        if self.seed in self.forget_seeds and not self.forgot and u.privileged_info()["left"].any():
+            u._reset_progress()  # forget what was done (the physics is untouched)
+            self.expert = pusht_tasks.make_expert(self.env)
+            self.expert.reset(seed=0)  # the same visit order: the first region again
+            self.forgot = True
+        action = self.expert.act(self.obs, self.info)
+        self.obs, _, _, _, self.info = self.env.step(action)
+        self.steps[self.seed] += 1
+        return action
+
+
+def test_scripted_successes_and_memory_failures_are_counted(tmp_path):
+    """Two episodes: the expert's success is counted as one; the memoryless twin's return to a
+    finished region is a failure with its kind, in the result and in the JSON written."""
+    base = EVAL_SEED_OFFSET + 4
+    policy = _ExpertTwin(forget_seeds=[base + 1])
+    res = evaluate_policy(policy, TASK, episodes=2, seed=4, progress=False, out=tmp_path / "r.json")
+    ok, bad = res.episodes
+    assert (ok.seed, bad.seed) == (base, base + 1)
+    assert ok.success and ok.success_once and ok.success_at_end and ok.failure is None
+    assert not bad.success and not bad.success_once and bad.failure == "repeated_goal"
+    assert [ok.steps, bad.steps] == [policy.steps[base], policy.steps[base + 1]]
+    assert bad.steps < pusht_tasks.make_env(TASK).spec.max_episode_steps  # ended by the failure
+    assert res.success_rate == 0.5 and res.ci95 == wilson_interval(1, 2)
+    assert res.mean_steps == (ok.steps + bad.steps) / 2
+    d = json.loads((tmp_path / "r.json").read_text())
+    assert d == json.loads(json.dumps(res.to_dict()))
+    assert d["n_success"] == 1 and d["n_episodes"] == 2 and d["failures"] == {"repeated_goal": 1}
+    assert d["success_once"] == 0.5 and d["success_at_end"] == 0.5
+
+
+def test_every_episode_of_a_perfect_policy_is_a_success():
+    policy = _ExpertTwin()
+    res = evaluate_policy(policy, TASK, episodes=3, seed=0, progress=False)
+    assert [e.success for e in res.episodes] == [True, True, True]
+    assert [e.seed for e in res.episodes] == [EVAL_SEED_OFFSET + i for i in range(3)]
+    d = res.to_dict()
+    assert res.success_rate == 1.0 and d["n_success"] == 3 and d["failures"] == {}
+    assert res.ci95 == wilson_interval(3, 3)
+
+
+def test_success_counts_once_reached_even_if_lost_later():
+    """ManiSkill's two conventions: success at any step and success at the final step."""
+    e = [EpisodeResult(seed=0, success=True, steps=5, success_once=True, success_at_end=False),
+         EpisodeResult(seed=1, success=False, steps=9, failure="repeated_goal"),
+         EpisodeResult(seed=2, success=True, steps=4, success_once=True, success_at_end=True)]
+    d = EvalResult(env_id=TASK, success_rate=2 / 3, ci95=wilson_interval(2, 3), mean_steps=6.0,
+                   episodes=e).to_dict()
+    assert d["n_success"] == 2 and d["n_episodes"] == 3
+    assert d["success_once"] == 2 / 3 and d["success_at_end"] == 1 / 3
+    assert d["failures"] == {"repeated_goal": 1}
+
+
+@pytest.fixture(scope="module")
+def saved_dp(tmp_path_factory):
+    """A smoke Diffusion Policy trained on two Multi-Goals demonstrations, saved."""
+    import torch
+
+    from camp import DiffusionPolicy
+    from camp.evaluation.demos import collect_demonstrations
+
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("dp")
+    collect_demonstrations(TASK, 2, 0, root / "mg.h5", obs_mode="keypoints", progress=False)
+    DiffusionPolicy(preset="smoke", seed=0, verbose=False).fit(str(root / "mg.h5")).save(root / "m")
+    return root / "m"
+
+
+def _frames(path):
+    import imageio.v2 as imageio
+
+    return np.stack(imageio.mimread(path, memtest=False))
+
+
+def test_two_workers_give_the_serial_evaluation(saved_dp, tmp_path):
+    """The presets evaluate in 2 or 4 processes: the same episodes, seed for seed, with the same
+    trajectories (compared frame by frame in the videos) as one process."""
+    from dataclasses import asdict
+
+    kw = dict(episodes=3, seed=7, obs_mode="keypoints", max_episode_steps=20, n_videos=3,
+              progress=False)
+    serial = evaluate_policy(saved_dp, TASK, video_dir=tmp_path / "serial", **kw)
+    parallel = evaluate_policy(saved_dp, TASK, video_dir=tmp_path / "parallel", workers=2, **kw)
+    strip = lambda r: [{k: v for k, v in asdict(e).items() if k != "video"} for e in r.episodes]  # noqa
+    assert strip(parallel) == strip(serial)
+    assert [e.seed for e in serial.episodes] == [EVAL_SEED_OFFSET + 7 + i for i in range(3)]
+    assert (parallel.success_rate, parallel.ci95, parallel.mean_steps) == \
+        (serial.success_rate, serial.ci95, serial.mean_steps)
+    assert parallel.config["workers"] == 2
+    videos = [(e.video, p.video) for e, p in zip(serial.episodes, parallel.episodes)]
+    frames = [(_frames(a), _frames(b)) for a, b in videos]
+    for a, b in frames:
+        assert a.shape == b.shape and np.array_equal(a, b)
+    # the episodes differ from each other, so a mix-up of seeds would show
+    assert not np.array_equal(frames[0][0][-1], frames[1][0][-1])

@@ -42,13 +42,13 @@ def test_fixture_is_small_and_from_the_reference(ref):
 
 
 def test_matches_reference(ref):
-    n = len(ref["seeds"])
-    close = 0
+    """Every case, every step, bit for bit: the replica delivers that on the pinned pymunk, so the
+    test demands it (an ulp of drift in the dynamics or the reset shows here)."""
+    n, steps = ref["actions"].shape[:2]
+    assert (n, steps) == (40, 60)
     for k in range(n):
         states, covs = _replay(ref, k)
-        # exact for the first 10 steps (initial state from the seed / reset_to_state included)
-        assert np.array_equal(states[:11], ref["states"][k, :11]), f"case {k} differs early"
-        err = np.abs(states[-1, 2:4] - ref["states"][k, -1, 2:4]).max()
-        close += err <= 1.0
-        np.testing.assert_allclose(covs, ref["coverage"][k], atol=1e-9)
-    assert close / n >= 0.9
+        diff = np.nonzero(np.any(states != ref["states"][k], axis=1))[0]
+        assert diff.size == 0, f"case {k} (seed {int(ref['seeds'][k])}) first differs at step {diff[0]}"
+        # coverage is computed by our polygon clipping, the reference's by shapely: same to 1e-9
+        np.testing.assert_allclose(covs, ref["coverage"][k], rtol=0, atol=1e-9, err_msg=f"case {k}")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+from pathlib import Path
 
 import pytest
 import torch
@@ -31,14 +32,14 @@ def reference(data, tmp_path_factory):
             "dp": DiffusionPolicy(seed=0, **FAST).fit(data, run_dir=out / "dp")}
 
 
-def _sigint_after_log(monkeypatch, stage: str, step: int) -> None:
-    """Send this process a SIGINT right after the log line of (stage, step)."""
+def _sigint_after_log(monkeypatch, stage: str, step: int, sig: int = signal.SIGINT) -> None:
+    """Send this process a real signal (SIGINT: Ctrl-C) right after the log line of (stage, step)."""
     original = MetricLogger.log
 
     def log(self, st, sp, metrics):
         original(self, st, sp, metrics)
         if (st, sp) == (stage, step):
-            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), sig)
 
     monkeypatch.setattr(MetricLogger, "log", log)
 
@@ -48,21 +49,24 @@ def _metrics(run_dir):
     return [{k: v for k, v in json.loads(line).items() if k != "time"} for line in lines]
 
 
-@pytest.mark.parametrize("method,stage,step", [
-    ("camp", "pretrain", 10),  # inside memory pretraining
-    ("camp", "train", 10),     # head warm-up, memory frozen (cached hidden states)
-    ("camp", "train", 30),     # finetuning, memory unfrozen
-    ("dp", "train", 20),
+@pytest.mark.parametrize("method,stage,step,sig", [
+    ("camp", "pretrain", 10, signal.SIGINT),  # inside memory pretraining
+    ("camp", "train", 10, signal.SIGINT),     # head warm-up, memory frozen (cached hidden states)
+    ("camp", "train", 30, signal.SIGTERM),    # finetuning, memory unfrozen; what a scheduler sends
+    ("dp", "train", 20, signal.SIGTERM),
 ])
 def test_interrupted_fit_resumes_bit_for_bit(data, reference, tmp_path, monkeypatch, method,
-                                             stage, step):
+                                             stage, step, sig):
     cls = CAMP if method == "camp" else DiffusionPolicy
     run_dir = tmp_path / "run"
-    _sigint_after_log(monkeypatch, stage, step)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    _sigint_after_log(monkeypatch, stage, step, sig)
     with pytest.raises(KeyboardInterrupt, match="same run folder"):
         cls(seed=0, **FAST).fit(data, run_dir=run_dir)
     assert (run_dir / FILE_NAME).exists()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler given back
+    saved = torch.load(run_dir / FILE_NAME, weights_only=True)
+    assert (saved["stage"], saved["step"]) == ("pretrain" if stage == "pretrain" else "head", step)
+    assert {s: signal.getsignal(s) for s in handlers} == handlers  # handlers given back
     monkeypatch.undo()
 
     resumed = cls(seed=0, **FAST).fit(data, run_dir=run_dir)
@@ -158,3 +162,48 @@ def test_cli_bench_stopped_in_training_resumes_by_the_same_command(tmp_path, mon
     assert after[:len(before)] == before  # the same records, times included: resumed, not redone
     assert len(after) > len(before) and not (run_dir / FILE_NAME).exists()
     assert (tmp_path / "evals" / "MemoryT_MultiGoals-v0__dp__2__s0.json").exists()
+
+
+def test_sigterm_from_outside_stops_camp_cli_train_which_resumes(data, tmp_path):
+    """A real SIGTERM from another process (a job scheduler, ``kill``) stops ``camp-cli train``
+    mid-training: it saves its state, says how to resume, exits 130, and the same command goes
+    on from the saved step to the end."""
+    import subprocess
+    import sys
+    import time
+
+    from camp.data import DatasetWriter
+
+    demos = tmp_path / "cue.h5"
+    with DatasetWriter(demos, "Synthetic/Cue-v0", max_episode_steps=16) as w:
+        for i, ep in enumerate(data.episodes):
+            w.add_episode({"state": ep.obs["state"]}, ep.actions, seed=i)
+    run_dir = tmp_path / "run"
+    cmd = [sys.executable, "-m", "cli.main", "train", "--task", "Synthetic/Cue-v0", "--demos",
+           str(demos), "--preset", "smoke", "--quiet", "--run-dir", str(run_dir),
+           "--set", "pretrain_steps=30", "--set", "warmup_steps=40", "--set", "finetune_steps=80",
+           "--set", "log_every=10"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, cwd=Path(__file__).parents[1])
+    metrics = run_dir / "metrics.jsonl"
+    deadline = time.monotonic() + 300
+    while not (metrics.exists() and '"stage": "train"' in metrics.read_text()):
+        assert proc.poll() is None, proc.communicate()[0]
+        assert time.monotonic() < deadline, "the training never started"
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 130, out
+    assert f"--run-dir {run_dir}" in out
+    saved = torch.load(run_dir / FILE_NAME, weights_only=True)
+    assert saved["stage"] == "head" and 0 < saved["step"] < 120, out
+    before = metrics.read_text().splitlines()
+    res = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=Path(__file__).parents[1],
+                         timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
+    after = metrics.read_text().splitlines()
+    assert after[:len(before)] == before and len(after) > len(before)  # went on, did not redo
+    steps = [json.loads(line)["step"] for line in after[len(before):] if '"stage": "train"' in line]
+    assert steps and min(steps) > saved["step"] - 1
+    assert (run_dir / "checkpoint" / "model.safetensors").exists() and not (run_dir / FILE_NAME).exists()

@@ -1,0 +1,323 @@
+"""Mutation testing of the modules whose bugs would silently corrupt results; writes a kill report.
+
+Why: a test suite that passes says little until it is shown to fail on wrong code. mutmut makes
+small changes to the code (a ``<`` for a ``<=``, a ``+`` for a ``-``, a constant off by one, an
+argument dropped) one at a time and runs the tests that cover the changed function; a mutant the
+tests do not notice ("survived") is either equivalent to the original or a gap in the tests.
+
+Each group below mutates a few functions (the parts whose bugs change numbers a user reports:
+losses, quantization, sampling, normalization, the estimator's fit/predict, evaluation, the
+tasks' success and failure predicates) and runs only the test files that cover them, so a group
+finishes in minutes. A group runs in its own scratch copy of the working tree (``--work``,
+default ``/tmp/camp-mutation``): mutmut writes its ``mutants/`` folder there, never here.
+
+Not part of CI (it takes a while): run it by hand, one group at a time, at low priority::
+
+    nice -n 15 python scripts/mutation_test.py                 # every group
+    nice -n 15 python scripts/mutation_test.py --group memory_t_rules
+    python scripts/mutation_test.py --report-only              # rewrite the report from the runs
+
+It writes ``docs/mutation_report.md`` (the command, the CPU time each group took, killed and
+surviving mutants per group) and ``<work>/<group>/results.json``. Survivors that are equivalent
+to the original, and why, are listed in :data:`EQUIVALENT`; any other survivor is a gap.
+Needs mutmut (``pip install mutmut==3.8.1``, the ``mutation`` extra of ``setup.cfg``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import re
+import resource
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+REPORT = ROOT / "docs" / "mutation_report.md"
+SOURCES = ["camp", "pusht_tasks", "maniskill_tasks", "cli"]
+# mutmut's names: <module>.x_<function>__mutmut_<n>, methods <module>.xǁ<Class>ǁ<method>__mutmut_<n>
+C = "ǁ"
+
+
+def _m(module: str, *functions: str) -> list[str]:
+    """Mutant-name patterns of ``functions`` (``Class.method`` for methods) of ``module``."""
+    out = []
+    for f in functions:
+        if "." in f:
+            cls, meth = f.split(".")
+            out.append(f"{module}.x{C}{cls}{C}{meth}__mutmut_*")
+        else:
+            out.append(f"{module}.x_{f}__mutmut_*")
+    return out
+
+
+_MANIP = "maniskill_tasks.definitions"
+GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
+    "normalize": {
+        "files": ["camp/data/normalize.py"],
+        "mutants": ["camp.data.normalize.*"],
+        "tests": ["tests/test_normalize.py"],
+    },
+    "vq": {
+        "files": ["camp/nn/vq.py"],
+        "mutants": ["camp.nn.vq.*"],
+        "tests": ["tests/test_camp_vq.py"],
+    },
+    "memory_t_rules": {
+        "files": ["pusht_tasks/push_t.py", "pusht_tasks/multi_goals.py", "pusht_tasks/swap_direct.py",
+                  "pusht_tasks/find_track.py"],
+        "mutants": _m("pusht_tasks.push_t", "PushTEnv._update_task", "PushTEnv._coverage")
+        + _m("pusht_tasks.multi_goals", "MultiGoalsEnv._update_task", "MultiGoalsEnv._distances",
+             "MultiGoalsEnv._reset_progress")
+        + _m("pusht_tasks.swap_direct", "SwapDirectEnv._update_task", "SwapDirectEnv._errors",
+             "SwapDirectEnv.targets")
+        + _m("pusht_tasks.find_track", "FindTrackEnv._update_task", "FindTrackEnv.track_at_mouth",
+             "FindTrackEnv.block_top", "FindTrackEnv._reset_progress"),
+        "tests": ["tests/test_pusht_task_rules.py"],
+    },
+    "manip_rules": {
+        "files": [f"maniskill_tasks/definitions/{t}.py" for t in
+                  ("find_soda", "open_door", "block_swap", "uncover_blocks", "button_lightbulb",
+                   "probe_insert", "stack_lego")],
+        "mutants": _m(f"{_MANIP}.find_soda", "update_status", "is_success", "soda_visible")
+        + _m(f"{_MANIP}.open_door", "is_success", "door_limits")
+        + _m(f"{_MANIP}.block_swap", "is_success", "is_failure", "target_slot",
+             "BlockSwapEpisode.start_slot")
+        + _m(f"{_MANIP}.uncover_blocks", "update_status", "block_visible", "is_success")
+        + _m(f"{_MANIP}.button_lightbulb", "lit_bulbs", "update_progress", "is_success",
+             "ButtonLightbulbEpisode.target_button")
+        + _m(f"{_MANIP}.probe_insert", "hole_under_peg", "peg_bottom", "update_status",
+             "is_success", "hole_floors")
+        + _m(f"{_MANIP}.stack_lego", "up_cos", "on_base", "update_status", "is_success"),
+        "tests": ["tests/test_manip_task_rules.py"],
+    },
+    "memory": {
+        "files": ["camp/nn/memory.py"],
+        "mutants": ["camp.nn.memory.*"],
+        "tests": ["tests/test_camp_memory.py",
+                  "tests/test_camp_learning.py::test_pretrained_memory_reads_out_the_true_past_actions_on_held_out_episodes"],
+    },
+    "diffusion": {
+        "files": ["camp/nn/diffusion.py"],
+        "mutants": ["camp.nn.diffusion.*"],
+        "tests": ["tests/test_camp_head.py"],
+    },
+    "evaluation": {
+        "files": ["camp/evaluation/rollouts.py"],
+        "mutants": _m("camp.evaluation.rollouts", "wilson_interval", "EvalResult.to_dict",
+                      "rollout", "_run_seeds", "evaluate_policy", "_as_rollout_policy"),
+        "tests": ["tests/test_evaluation.py"],
+    },
+    "estimator": {
+        "files": ["camp/base.py", "camp/policies/dp/policy.py", "camp/policies/camp/policy.py"],
+        "mutants": _m("camp.base", "BasePolicy._start", "BasePolicy._executed",
+                      "RolloutPolicy.reset", "RolloutPolicy._episode_state", "RolloutPolicy.act",
+                      "RolloutPolicy.observe")
+        + _m("camp.policies.dp.policy", "_seed_for", "DiffusionEstimator._ema_weights",
+             "DiffusionEstimator._train", "DiffusionEstimator.initial_state",
+             "DiffusionEstimator._noise", "DiffusionEstimator._sample_chunk")
+        + _m("camp.policies.camp.policy", "CAMP._train", "CAMP.initial_state", "CAMP._context",
+             "CAMP._remember"),
+        "tests": [f"tests/test_camp_estimator.py::{t}" for t in (
+            "test_actions_are_raw_and_batched_predict_works", "test_streaming_equals_training_forward",
+            "test_rows_do_not_leak_and_episode_start_resets", "test_noise_key_tells_episodes_apart",
+            "test_observe_teacher_forces_the_memory", "test_stochastic_predict_differs",
+            "test_save_load_round_trip", "test_the_memory_code_conditions_the_head",
+            "test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it")]
+        + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
+    },
+}
+
+#: Survivors that are equivalent to the original code (no test can tell them apart), and why,
+#: by mutant name.
+EQUIVALENT: dict[str, str] = {
+    "camp.data.normalize.xǁNormalizerǁvarying__mutmut_9":
+        "`>= _EPS` for `> _EPS`: differs only for a range of exactly 1e-6, which the difference of "
+        "two float32 statistics (exact in float64) cannot be",
+    "camp.data.normalize.xǁNormalizerǁ__init____mutmut_33":
+        "`<= _EPS` for `< _EPS`: as above, only a range of exactly 1e-6 tells them apart",
+    "camp.data.normalize.xǁNormalizerǁ__init____mutmut_50":
+        "the inner `np.where(const, 2.0, rng)` only avoids a division by zero: its value for a "
+        "constant dimension is thrown away by the outer `np.where`",
+    "camp.data.normalize.xǁNormalizerǁnormalize__mutmut_11":
+        "equivalent on a CPU-only machine: the `device=` dropped is the CPU, where the tensor is",
+}
+#: functions whose every argument reaches a float32 conversion in ``Normalizer.__init__``: a
+#: dtype dropped there (``np.asarray(v, None)``) is equivalent
+_CAST_LATER = ("camp.data.normalize.xǁNormalizerǁfrom_dict__mutmut_",)
+
+#: Kinds of equivalent mutants, recognised by their diff (a regex on the changed lines, both the
+#: removed and the added line shown in the report). Each rule says why no test can fail on it.
+EQUIVALENT_KINDS: list[tuple[str, str]] = [
+    (r"^\+.*(device=None|as_tensor\([^()]*, \)|dev = None$)",
+     "equivalent on a CPU-only machine: `device=None` (or no device) is the CPU, where every "
+     "tensor here lives; it differs only for CUDA tensors"),
+    (r"^\+.*\.astype\(None\)", "equivalent: `astype(None)` is float64, the type it replaces"),
+]
+
+STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 36: "timeout",
+          -24: "timeout", 24: "timeout", 152: "timeout", 255: "timeout", None: "not checked"}
+
+
+def _copy_tree(dst: Path) -> None:
+    """The working tree's tracked and untracked-but-not-ignored files, into ``dst``."""
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard", "-z"], cwd=ROOT,
+                           check=True, capture_output=True).stdout.decode().split("\0")
+    for f in filter(None, files):
+        src = ROOT / f
+        if src.is_file():
+            (dst / f).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src, dst / f)
+
+
+def _config(group: dict) -> str:
+    lines = ["", "[mutmut]", "source_paths =", *[f"    {s}" for s in SOURCES], "only_mutate ="]
+    lines += [f"    {f}" for f in group["files"]]
+    lines += ["pytest_add_cli_args_test_selection ="] + [f"    {t}" for t in group["tests"]]
+    lines += ["pytest_add_cli_args =", "    -p", "    no:cacheprovider", "    -q",
+              "process_isolation = forkserver", "use_git_change_detection = false", ""]
+    return "\n".join(lines)
+
+
+def _statuses(work: Path, patterns: list[str]) -> dict[str, str]:
+    out = {}
+    for meta in (work / "mutants").rglob("*.meta"):
+        data = json.loads(meta.read_text())
+        for name, code in data.get("exit_code_by_key", {}).items():
+            if any(fnmatch.fnmatchcase(name, p) for p in patterns):
+                out[name] = STATUS.get(code, "suspicious")
+    return dict(sorted(out.items()))
+
+
+def run_group(name: str, work_root: Path, mutmut: str) -> dict:
+    group = GROUPS[name]
+    work = work_root / name
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+    _copy_tree(work)
+    with open(work / "setup.cfg", "a") as f:
+        f.write(_config(group))
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
+    env["OMP_NUM_THREADS"] = "1"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    with open(work / "mutmut.log", "w") as log:
+        proc = subprocess.run([mutmut, "run", "--max-children", "1", *group["mutants"]], cwd=work,
+                              env=env, stdout=log, stderr=subprocess.STDOUT)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    statuses = _statuses(work, group["mutants"])
+    survivors = {}
+    for m, s in statuses.items():
+        if s != "killed":
+            diff = subprocess.run([mutmut, "show", m], cwd=work, env=env, capture_output=True,
+                                  text=True).stdout
+            survivors[m] = {"status": s, "diff": diff.strip()}
+    result = {"group": name, "files": group["files"], "tests": group["tests"],
+              "patterns": group["mutants"], "exit_code": proc.returncode, "cpu_s": round(cpu, 1),
+              "wall_s": round(time.time() - t0, 1), "statuses": statuses, "survivors": survivors}
+    (work / "results.json").write_text(json.dumps(result, indent=2))
+    return result
+
+
+def equivalent_reason(name: str, diff: str) -> str | None:
+    """Why a survivor is equivalent to the original, or None (then it is a gap in the tests)."""
+    if name in EQUIVALENT:
+        return EQUIVALENT[name]
+    if name.startswith(_CAST_LATER) and re.search(r"^\+.*np\.asarray\(v\[\"m(in|ax)\"\], (None)?\)", diff, re.M):
+        return "equivalent: `Normalizer.__init__` casts the statistics to float32 anyway"
+    if re.search(r"^\+.*d\.get\(\"_exact_constants\", (None)?\)", diff, re.M):
+        return "equivalent: `bool(None)` is `bool(False)`, the default it replaces"
+    changed = "\n".join(line for line in diff.splitlines()
+                        if line[:1] in "+-" and not line.startswith(("+++", "---")))
+    for pattern, why in EQUIVALENT_KINDS:
+        if re.search(pattern, changed, re.M):
+            return why
+    return None
+
+
+def _counts(statuses: dict[str, str]) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for s in statuses.values():
+        out[s] = out.get(s, 0) + 1
+    return out
+
+
+def write_report(results: list[dict], command: str) -> None:
+    lines = ["# Mutation testing report", "",
+             "Written by `scripts/mutation_test.py` (mutmut 3.8.1). It mutates the functions whose "
+             "bugs would silently corrupt results and runs, for each mutant, the tests of the "
+             "group's test files that cover the mutated function. A survivor is either "
+             "equivalent to the original (listed with the reason) or a gap in the tests.", "",
+             f"Command: `{command}`", "",
+             "| group | mutated | tests | mutants | killed | survived (equivalent) | other | kill rate | CPU |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    tot_k = tot_n = tot_eq = 0
+    total_cpu = 0.0
+    for r in results:
+        c = _counts(r["statuses"])
+        n = len(r["statuses"])
+        k = c.get("killed", 0)
+        surv = [m for m, s in r["statuses"].items() if s == "survived"]
+        eq = sum(equivalent_reason(m, r["survivors"].get(m, {}).get("diff", "")) is not None
+                 for m in surv)
+        other = n - k - len(surv)
+        rate = 100.0 * (k + eq) / max(n, 1)
+        tot_k, tot_n, tot_eq = tot_k + k, tot_n + n, tot_eq + eq
+        total_cpu += r["cpu_s"]
+        files = ", ".join(f"`{f}`" for f in r["files"])
+        tests = ", ".join(sorted({f"`{t.split('::')[0].split('/')[-1]}`" for t in r["tests"]}))
+        lines.append(f"| {r['group']} | {files} | {tests} | "
+                     f"{n} | {k} | {len(surv)} ({eq}) | {other} | {rate:.1f}% | "
+                     f"{r['cpu_s'] / 60:.1f} min |")
+    lines += ["", f"All groups: {tot_n} mutants, {tot_k} killed, {tot_eq} equivalent survivors: "
+              f"{100.0 * (tot_k + tot_eq) / max(tot_n, 1):.1f}% killed or equivalent; "
+              f"{total_cpu / 60:.1f} CPU minutes (the kill rate counts equivalent survivors as "
+              f"killed: no test can tell them apart).", ""]
+    for r in results:
+        if not r["survivors"]:
+            continue
+        lines += [f"## Survivors: {r['group']}", ""]
+        for m, s in r["survivors"].items():
+            why = equivalent_reason(m, s["diff"]) or ("not equivalent: a gap in the tests"
+                                                      if s["status"] == "survived" else s["status"])
+            lines += [f"- `{m}` ({s['status']}): {why}", "", "```diff", s["diff"], "```", ""]
+    REPORT.write_text("\n".join(lines).rstrip() + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--group", action="append", choices=sorted(GROUPS),
+                   help="run this group (repeatable); default every group")
+    p.add_argument("--work", type=Path, default=Path("/tmp/camp-mutation"),
+                   help="scratch folder for the mutated copies")
+    p.add_argument("--report-only", action="store_true",
+                   help="rewrite the report from the results.json of earlier runs")
+    args = p.parse_args(argv)
+    mutmut = shutil.which("mutmut", path=str(Path(sys.executable).parent)) or shutil.which("mutmut")
+    if mutmut is None and not args.report_only:
+        raise SystemExit("mutmut is not installed: pip install mutmut==3.8.1 "
+                         "(the `mutation` extra: pip install -e '.[mutation]')")
+    names = args.group or list(GROUPS)
+    if not args.report_only:
+        for name in names:
+            print(f"[mutation] {name} ...", flush=True)
+            r = run_group(name, args.work, mutmut)
+            c = _counts(r["statuses"])
+            print(f"[mutation] {name}: {c} in {r['cpu_s'] / 60:.1f} CPU min", flush=True)
+    results = [json.loads((args.work / n / "results.json").read_text()) for n in GROUPS
+               if (args.work / n / "results.json").exists()]
+    write_report(results, "nice -n 15 python scripts/mutation_test.py" +
+                 "".join(f" --group {n}" for n in (args.group or [])))
+    print(f"[mutation] wrote {REPORT}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""A Memory-Manip-Bench task through the user's commands: collect -> train (smoke) -> eval."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from click.testing import CliRunner
+
+from needs import need
+
+need("maniskill_tasks", "collecting Memory-Manip-Bench demonstrations needs ManiSkill and SAPIEN")
+
+from camp.base import load  # noqa: E402
+from camp.data import load_dataset  # noqa: E402
+from cli.main import cli  # noqa: E402
+
+TASK = "MemoryManip/OpenDoor-v0"
+
+
+def test_open_door_collect_train_eval(tmp_path):
+    runner = CliRunner()
+    demos = tmp_path / "od.h5"
+    res = runner.invoke(cli, ["collect", "--task", TASK, "--episodes", "2", "--seed", "0",
+                              "--out", str(demos), "--quiet"])
+    assert res.exit_code == 0, res.output
+    ds = load_dataset(demos)
+    assert len(ds.episodes) == 2 and all(ep.success for ep in ds.episodes)
+    assert set(ds[0].obs) == {"state", "proprio"} and ds[0].actions.shape[1] == 7
+    res = runner.invoke(cli, ["train", "--task", TASK, "--demos", str(demos), "--method", "camp",
+                              "--preset", "smoke", "--out", str(tmp_path / "runs"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    (run,) = (tmp_path / "runs").iterdir()
+    est = load(run)
+    assert est.spec_["env_id"] == TASK and est.spec_["obs_keys"] == ["proprio", "state"]
+    out = tmp_path / "results.json"
+    res = runner.invoke(cli, ["eval", "--task", TASK, "--policy", str(run), "--episodes", "1",
+                              "--max-steps", "12", "--demos", str(demos), "--out", str(out),
+                              "--quiet"])
+    assert res.exit_code == 0, res.output
+    r = json.loads(out.read_text())
+    assert r["config"]["obs_mode"] == "state" and r["n_episodes"] == 1
+    (ep,) = r["episodes"]
+    assert ep["seed"] == 1_000_000 and ep["failure"] is None and 1 <= ep["steps"] <= 12
+    # the same rollout by hand: the evaluation ran this policy on this seed's episode; its
+    # actions are end-effector targets in the demonstrations' range (raw in, raw out)
+    from camp.envs import make_env
+
+    env = make_env(TASK, obs_mode="state")
+    obs, _ = env.reset(seed=1_000_000)
+    pol = est.as_policy()
+    pol.reset(seed=1_000_000)
+    acts = np.concatenate([e.actions for e in ds.episodes])
+    lo, hi = acts.min(0), acts.max(0)
+    success, steps = False, 0
+    while steps < 12:
+        a = pol.act(obs)
+        assert a.shape == (7,) and np.all(a >= lo - 1e-5) and np.all(a <= hi + 1e-5)
+        obs, _, term, trunc, info = env.step(a)
+        steps += 1
+        success = success or info["is_success"]
+        if term or trunc:
+            break
+    env.close()
+    assert (ep["success"], ep["steps"]) == (success, steps)

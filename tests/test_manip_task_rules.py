@@ -1,0 +1,287 @@
+"""Memory-Manip-Bench success and failure predicates, on scripted trajectories of the task state.
+
+The predicates live once, simulator-free, in :mod:`maniskill_tasks.definitions` and both 3D
+simulators use them. Here each one is driven through a scripted sequence of object states (drawer
+openings, cover heights, button depressions, peg and block poses): every failure is committed
+by a trajectory that commits it, and every success is refused by its near misses (not released,
+not seated, tilted, a millimetre short). The simulator-level wiring of the same predicates into
+``info`` is tested in ``test_maniskill_task_rules_sim.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from needs import need
+
+need("maniskill_tasks", "the Memory-Manip-Bench definitions are imported through their package")
+
+from maniskill_tasks.definitions import block_swap as BS  # noqa: E402
+from maniskill_tasks.definitions import button_lightbulb as BL  # noqa: E402
+from maniskill_tasks.definitions import find_soda as FS  # noqa: E402
+from maniskill_tasks.definitions import open_door as OD  # noqa: E402
+from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
+from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
+from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
+
+EPS = 1e-4
+
+
+def _episode(module, seed=0, **options):
+    return module.sample_episode(np.random.default_rng(seed), options)
+
+
+def _run_status(update, status, steps):
+    """Feed ``update(status, x) -> (status, failed)`` a trajectory; the statuses and failure flags."""
+    out, fails = [], []
+    for x in steps:
+        status, failed = update(status, x)
+        out.append(status.tolist())
+        fails.append(failed)
+    return out, fails
+
+
+# ------------------------------------------------------------------------------ Find-Soda
+def test_find_soda_reopening_an_empty_drawer_fails():
+    o, c = FS.OPEN_OPENING, FS.CLOSED_OPENING
+    traj = [[0, 0, 0], [o, 0, 0], [c + EPS, 0, 0], [c, 0, 0], [o - EPS, 0, 0], [0, o, 0], [o, 0, 0]]
+    statuses, fails = _run_status(FS.update_status, np.zeros(3, int), traj)
+    assert statuses == [[0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0], [2, 0, 0], [2, 1, 0], [2, 2, 0]]
+    assert fails == [False] * 6 + [True]
+
+
+def test_find_soda_a_drawer_opened_but_not_shut_is_no_failure():
+    o, c = FS.OPEN_OPENING, FS.CLOSED_OPENING
+    _, fails = _run_status(FS.update_status, np.zeros(3, int),
+                           [[o, 0, 0], [c + EPS, 0, 0], [o, 0, 0], [0.1, 0, 0]])
+    assert not any(fails)
+
+
+def test_find_soda_success_is_the_sodas_drawer_open():
+    ep = _episode(FS, soda=1)
+    assert FS.is_success([0, FS.OPEN_OPENING, 0], ep)
+    assert not FS.is_success([0, FS.OPEN_OPENING - EPS, 0], ep)
+    assert not FS.is_success([FS.TRAVEL, 0, FS.TRAVEL], ep)  # the empty ones
+    assert FS.soda_visible([ep.front_x - EPS, 0, 0], ep) and not FS.soda_visible([ep.front_x + EPS, 0, 0], ep)
+
+
+# ------------------------------------------------------------------------------ Open-Door
+def test_open_door_success_is_the_unlocked_door_open():
+    ep = _episode(OD, unlocked=2)
+    assert OD.is_success([0, 0, OD.OPEN_ANGLE], ep)
+    assert not OD.is_success([0, 0, OD.OPEN_ANGLE - EPS], ep)
+    assert not OD.is_success([OD.MAX_ANGLE, OD.MAX_ANGLE, 0], ep)
+    np.testing.assert_array_equal(OD.door_limits(ep), [[0, 0], [0, 0], [0, OD.MAX_ANGLE]])
+
+
+# ------------------------------------------------------------------------------ Block-Swap
+def _block_swap(red_on_a):
+    ep = _episode(BS, red_on_a=red_on_a)
+    z = BS.CUBE_HALF
+    red_t = np.array([*ep.slot_xy(BS.target_slot(ep, "red")), z])
+    blue_t = np.array([*ep.slot_xy(BS.target_slot(ep, "blue")), z])
+    return ep, red_t, blue_t
+
+
+@pytest.mark.parametrize("red_on_a", [0, 1])
+def test_block_swap_success_needs_both_swapped_and_let_go(red_on_a):
+    ep, red, blue = _block_swap(red_on_a)
+    assert ep.start_slot("red") == (0 if red_on_a else 1) and ep.start_slot("blue") == (1 if red_on_a else 0)
+    w = BS.RELEASED_WIDTH
+    assert BS.is_success(red, blue, w, ep)
+    assert not BS.is_success(red, blue, w - EPS, ep)  # still holding a cube
+    assert not BS.is_success(blue, red, w, ep)  # each cube where it started: not swapped
+    near = np.array([BS.PLACE_TOL + EPS, 0, 0])
+    assert BS.is_success(red + near - 2 * EPS * np.array([1, 0, 0]), blue, w, ep)
+    assert not BS.is_success(red + near, blue, w, ep)
+    assert not BS.is_success(red, blue - near, w, ep)
+    lifted = np.array([0, 0, 0.01 + EPS])
+    assert not BS.is_success(red + lifted, blue, w, ep)  # a cube held above its place
+    assert not BS.is_success(red, blue + lifted, w, ep)
+    buffer = np.array([*ep.slot_xy(2), BS.CUBE_HALF])
+    assert not BS.is_success(red, buffer, w, ep)
+
+
+def test_block_swap_a_cube_off_the_table_is_the_failure():
+    on = np.array([0.0, 0.0, BS.CUBE_HALF])
+    assert not BS.is_failure(on, on)
+    assert not BS.is_failure(on, [0, 0, -0.02 + EPS])
+    assert BS.is_failure([0, 0, -0.02 - EPS], on) and BS.is_failure(on, [0, 0, -0.5])
+
+
+# ------------------------------------------------------------------------------ Uncover-Blocks
+def test_uncover_relifting_a_put_back_cover_fails():
+    up, down = UB.LIFTED_Z, UB.PUT_BACK_Z
+    traj = [[0, 0, 0], [up - EPS, 0, 0], [up, 0, 0], [down + EPS, 0, 0], [down, 0, 0],
+            [up - EPS, 0, 0], [0, up, 0], [up, 0, 0]]
+    statuses, fails = _run_status(UB.update_status, np.zeros(3, int), traj)
+    assert statuses == [[0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0], [2, 0, 0],
+                        [2, 1, 0], [2, 2, 0]]
+    assert fails == [False] * 7 + [True]
+
+
+def test_uncover_success_is_the_block_uncovered():
+    ep = _episode(UB, block=0)
+    block = UB.block_position(ep)
+    covers = np.array([[*UB.cover_xy(ep, k), 0.0] for k in range(UB.N_COVERS)])
+    assert not UB.is_success(block, covers)  # under its cover
+    lifted = covers.copy()
+    clear = block[2] + UB.BLOCK_HALF + 0.01
+    lifted[0, 2] = clear - EPS
+    assert not UB.is_success(block, lifted)  # lifted, but not past the block's top
+    lifted[0, 2] = clear + EPS
+    assert UB.is_success(block, lifted)
+    aside = covers.copy()
+    aside[0, 1] += UB.COVER_HALF[1] - EPS  # slid, still over the block
+    assert not UB.is_success(block, aside)
+    aside[0, 1] += 2 * EPS
+    assert UB.is_success(block, aside)
+    others = covers.copy()
+    others[1:, 2] = 0.2  # the empty covers lifted: the block stays hidden
+    assert not UB.is_success(block, others)
+
+
+# ------------------------------------------------------------------------------ Button-Lightbulb
+def _button_episode():
+    ep = _episode(BL, red=0, mapping=[1, 0, 2])
+    assert ep.target_button == 1  # button 1 lights bulb 0, the red-base one
+    return ep
+
+
+def _press(ep, presses):
+    """Run update_progress over depressions; statuses, held counters and failure flags."""
+    status, held = np.zeros(3, int), np.zeros(3, int)
+    out = []
+    for d in presses:
+        status, held, failed = BL.update_progress(status, held, ep, np.asarray(d, float))
+        out.append((status.tolist(), held.tolist(), failed))
+    return out
+
+
+def test_button_lights_the_bulb_wired_to_it():
+    ep = _button_episode()
+    p = BL.PRESS_DEPTH
+    assert BL.lit_bulbs(ep, [0, p, 0]).tolist() == [True, False, False]
+    assert BL.lit_bulbs(ep, [p, 0, p - EPS]).tolist() == [False, True, False]
+    assert not BL.lit_bulbs(ep, [p - EPS] * 3).any()
+
+
+def test_button_repressing_a_probed_wrong_button_fails():
+    ep = _button_episode()
+    p, r = BL.PRESS_DEPTH, BL.RELEASED_DEPTH
+    out = _press(ep, [[p, 0, 0], [p, 0, 0], [r + EPS, 0, 0], [r, 0, 0], [0, 0, 0], [p, 0, 0]])
+    assert [s for s, _, _ in out] == [[1, 0, 0]] * 3 + [[2, 0, 0]] * 3
+    assert [h[0] for _, h, _ in out] == [1, 2, 0, 0, 0, 1]
+    assert [f for _, _, f in out] == [False] * 5 + [True]
+
+
+def test_button_repressing_the_target_after_its_probe_is_no_failure():
+    ep = _button_episode()
+    p = BL.PRESS_DEPTH
+    out = _press(ep, [[0, p, 0], [0, 0, 0], [0, p, 0], [0, p, 0]])
+    assert not any(f for _, _, f in out) and out[-1][0][1] == BL.PROBED
+
+
+def test_button_success_is_a_long_press_of_the_target():
+    ep = _button_episode()
+    p = BL.PRESS_DEPTH
+    n = BL.ACTIVATE_STEPS
+    held = _press(ep, [[0, p, 0]] * (n - 1) + [[0, 0, 0]] + [[0, p, 0]] * (n - 1))[-1][1]
+    assert not BL.is_success(ep, held)  # two presses one step short each
+    held = _press(ep, [[0, p, 0]] * n)[-1][1]
+    assert held[1] == n and BL.is_success(ep, held)
+    held = _press(ep, [[p, 0, p]] * (n + 5))[-1][1]
+    assert not BL.is_success(ep, held)  # long presses of the wrong buttons
+
+
+# ------------------------------------------------------------------------------ Probe-Insert
+def _peg_in(ep, k, bottom):
+    return np.array([*PI.hole_xy(ep, k), bottom + PI.PEG_HALF[2]])
+
+
+def test_probe_insert_reprobing_a_left_hole_fails():
+    ep = _episode(PI, deep=2)
+    high = PI.CARRY_BOTTOM
+    traj = [_peg_in(ep, 0, high), _peg_in(ep, 0, PI.ENTERED_BOTTOM + EPS), _peg_in(ep, 0, PI.SHALLOW_FLOOR),
+            _peg_in(ep, 0, PI.LEFT_BOTTOM - EPS), _peg_in(ep, 0, PI.ENTERED_BOTTOM - EPS),
+            _peg_in(ep, 0, PI.LEFT_BOTTOM + EPS), _peg_in(ep, 1, high), _peg_in(ep, 0, PI.SHALLOW_FLOOR)]
+    statuses, fails = _run_status(lambda s, p: PI.update_status(s, ep, p), np.zeros(3, int), traj)
+    assert statuses == [[0, 0, 0], [0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0], [2, 0, 0],
+                        [2, 0, 0], [2, 0, 0]]
+    assert fails == [False] * 7 + [True]
+
+
+def test_probe_insert_moving_to_another_hole_leaves_the_first():
+    ep = _episode(PI, deep=2)
+    traj = [_peg_in(ep, 0, PI.SHALLOW_FLOOR), _peg_in(ep, 1, PI.SHALLOW_FLOOR)]
+    statuses, fails = _run_status(lambda s, p: PI.update_status(s, ep, p), np.zeros(3, int), traj)
+    assert statuses == [[1, 0, 0], [2, 1, 0]] and not any(fails)
+    assert PI.hole_under_peg(ep, _peg_in(ep, 1, 0.1)) == 1
+    off = _peg_in(ep, 1, 0.1) + [0, PI.HOLE_HALF + EPS, 0]
+    assert PI.hole_under_peg(ep, off) == -1
+
+
+def test_probe_insert_success_is_full_depth_in_the_deep_hole():
+    ep = _episode(PI, deep=1)
+    assert PI.is_success(ep, _peg_in(ep, 1, PI.INSERTED_BOTTOM - EPS))
+    assert not PI.is_success(ep, _peg_in(ep, 1, PI.INSERTED_BOTTOM + EPS))  # not in far enough
+    assert not PI.is_success(ep, _peg_in(ep, 0, PI.DEEP_FLOOR))  # a shallow hole's place
+    np.testing.assert_array_equal(PI.hole_floors(ep), [PI.SHALLOW_FLOOR, PI.DEEP_FLOOR, PI.SHALLOW_FLOOR])
+
+
+# ------------------------------------------------------------------------------ Stack-Lego
+def _tilt_quat(deg):
+    a = np.deg2rad(deg) / 2
+    return np.array([np.cos(a), np.sin(a), 0.0, 0.0])  # about the x axis
+
+
+def _stack_poses(ep, seated_pos, quat=None):
+    poses = np.zeros((2, 7))
+    for k in range(2):
+        poses[k, :3] = [*SL.block_spot(ep, k), 0.0]
+        poses[k, 3] = 1.0
+    poses[ep.good, :3] = seated_pos
+    if quat is not None:
+        poses[ep.good, 3:] = quat
+    return poses
+
+
+def test_stack_lego_success_and_its_near_misses():
+    ep = _episode(SL, good=1)
+    seat = np.array([*SL.base_xy(ep), SL.BASE_TOP])
+    w = SL.RELEASED_WIDTH
+    assert SL.is_success(ep, _stack_poses(ep, seat), w)
+    assert not SL.is_success(ep, _stack_poses(ep, seat), w - EPS)  # not released
+    assert not SL.is_success(ep, _stack_poses(ep, seat + [0, 0, SL.SEATED_TOL + EPS]), w)  # not seated
+    assert SL.is_success(ep, _stack_poses(ep, seat + [0, 0, SL.SEATED_TOL - EPS]), w)
+    assert not SL.is_success(ep, _stack_poses(ep, seat + [SL.CENTRED_TOL + EPS, 0, 0]), w)  # off centre
+    assert SL.is_success(ep, _stack_poses(ep, seat + [0, SL.CENTRED_TOL - EPS, 0]), w)
+    assert not SL.is_success(ep, _stack_poses(ep, seat, _tilt_quat(6.5)), w)  # tipped
+    assert SL.is_success(ep, _stack_poses(ep, seat, _tilt_quat(5.5)), w)
+    wrong = np.zeros((2, 7))
+    wrong[:, 3] = 1.0
+    wrong[0, :3] = seat  # the solid block on the base
+    wrong[1, :3] = [*SL.block_spot(ep, 1), 0.0]
+    assert not SL.is_success(ep, wrong, w)
+
+
+def test_stack_lego_retrying_the_returned_block_fails():
+    ep = _episode(SL, good=1)
+    spot = np.array([*SL.block_spot(ep, 0), 0.0])
+    on_base = np.array([*SL.base_xy(ep), SL.ON_BASE_Z - EPS])
+
+    def poses(p0):
+        out = np.zeros((2, 7))
+        out[:, 3] = 1.0
+        out[0, :3] = p0
+        out[1, :3] = [*SL.block_spot(ep, 1), 0.0]
+        return out
+
+    traj = [spot, spot + [0, 0, 0.1], on_base + [0, 0, 2 * EPS], on_base, spot + [0, 0, 0.05],
+            spot + [SL.BACK_TOL + EPS, 0, 0], spot + [0, SL.BACK_TOL - EPS, 0], on_base + [0, 0, 0.05],
+            on_base]
+    statuses, fails = _run_status(lambda s, p: SL.update_status(s, ep, poses(p)), np.zeros(2, int), traj)
+    assert [s[0] for s in statuses] == [0, 0, 0, 1, 1, 1, 2, 2, 2]
+    assert fails == [False] * 8 + [True]
+    assert SL.on_base(ep, on_base) and not SL.on_base(ep, on_base + [SL.BASE_HALF[0] + EPS, 0, 0])
