@@ -110,7 +110,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
     "evaluation": {
         "files": ["camp/evaluation/rollouts.py"],
         "mutants": _m("camp.evaluation.rollouts", "wilson_interval", "EvalResult.to_dict",
-                      "rollout", "_run_seeds", "evaluate_policy", "_as_rollout_policy"),
+                      "rollout", "_run_seeds", "_run_job", "evaluate_policy", "_as_rollout_policy"),
         "tests": ["tests/test_evaluation.py"],
     },
     "estimator": {
