@@ -99,8 +99,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
     "memory": {
         "files": ["camp/nn/memory.py"],
         "mutants": ["camp.nn.memory.*"],
-        "tests": ["tests/test_camp_memory.py",
-                  "tests/test_camp_learning.py::test_pretrained_memory_reads_out_the_true_past_actions_on_held_out_episodes"],
+        "tests": ["tests/test_camp_memory.py"],
     },
     "diffusion": {
         "files": ["camp/nn/diffusion.py"],
@@ -144,6 +143,21 @@ EQUIVALENT: dict[str, str] = {
     "camp.data.normalize.xǁNormalizerǁ__init____mutmut_50":
         "the inner `np.where(const, 2.0, rng)` only avoids a division by zero: its value for a "
         "constant dimension is thrown away by the outer `np.where`",
+    "pusht_tasks.push_t.xǁPushTEnvǁ_update_task__mutmut_13":
+        "`cov >= 0.95` for `cov > 0.95`: a coverage of exactly 0.95 (a ratio of polygon areas) "
+        "is not a pose a test can put the T in",
+    "pusht_tasks.push_t.xǁPushTEnvǁ_update_task__mutmut_5":
+        "`np.clip(.., None, 1)`: a coverage is never negative, so the lower clip never acts",
+    "pusht_tasks.multi_goals.xǁMultiGoalsEnvǁ_update_task__mutmut_21":
+        "`reward = 1` for `reward += 1`: two regions done in one step would need the T within "
+        "30 px of two centres that are at least 240 px apart",
+    "maniskill_tasks.definitions.stack_lego.x_on_base__mutmut_10":
+        "`BASE_HALF[1]` for `BASE_HALF[0]`: the base is square (both 3 cm)",
+    "maniskill_tasks.definitions.stack_lego.x_update_status__mutmut_11":
+        "`pose[:4]` for `pose[:3]`: only `p[:2]` and `p[2]` are read, the same in both",
+    "camp.nn.vq.x_perplexity__mutmut_5":
+        "`bincount` without `minlength`: the unused codes' zero counts are dropped either way "
+        "(the entropy sums over `p > 0`)",
     "camp.data.normalize.xǁNormalizerǁnormalize__mutmut_11":
         "equivalent on a CPU-only machine: the `device=` dropped is the CPU, where the tensor is",
 }
@@ -184,6 +198,37 @@ def _config(group: dict) -> str:
     return "\n".join(lines)
 
 
+def retest_group(name: str, work_root: Path, mutmut: str) -> dict:
+    """Run an earlier run's survivors again against the current tests (copied into its scratch
+    copy), so that a test added for a survivor is shown to kill it."""
+    group = GROUPS[name]
+    work = work_root / name
+    old = json.loads((work / "results.json").read_text())
+    names = [m for m, s in old["statuses"].items() if s != "killed"]
+    shutil.copytree(ROOT / "tests", work / "tests", dirs_exist_ok=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
+    env["OMP_NUM_THREADS"] = "1"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    with open(work / "mutmut_retest.log", "w") as log:
+        proc = subprocess.run([mutmut, "run", "--max-children", "1", *names], cwd=work, env=env,
+                              stdout=log, stderr=subprocess.STDOUT)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    statuses = _statuses(work, group["mutants"])
+    survivors = {}
+    for m, s in statuses.items():
+        if s != "killed":
+            diff = subprocess.run([mutmut, "show", m], cwd=work, env=env, capture_output=True,
+                                  text=True).stdout
+            survivors[m] = {"status": s, "diff": diff.strip()}
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    old.update(statuses=statuses, survivors=survivors, exit_code=proc.returncode,
+               cpu_s=round(old["cpu_s"] + cpu, 1), wall_s=round(old["wall_s"] + time.time() - t0, 1),
+               retested=len(names))
+    (work / "results.json").write_text(json.dumps(old, indent=2))
+    return old
+
+
 def _statuses(work: Path, patterns: list[str]) -> dict[str, str]:
     out = {}
     for meta in (work / "mutants").rglob("*.meta"):
@@ -194,15 +239,18 @@ def _statuses(work: Path, patterns: list[str]) -> dict[str, str]:
     return dict(sorted(out.items()))
 
 
-def run_group(name: str, work_root: Path, mutmut: str) -> dict:
+def run_group(name: str, work_root: Path, mutmut: str, resume: bool = False) -> dict:
+    """Run one group in ``work_root/name`` (afresh, or with ``resume`` going on with the mutants
+    an interrupted run left unchecked there) and collect its results."""
     group = GROUPS[name]
     work = work_root / name
-    if work.exists():
-        shutil.rmtree(work)
-    work.mkdir(parents=True)
-    _copy_tree(work)
-    with open(work / "setup.cfg", "a") as f:
-        f.write(_config(group))
+    if not (resume and (work / "mutants").is_dir()):
+        if work.exists():
+            shutil.rmtree(work)
+        work.mkdir(parents=True)
+        _copy_tree(work)
+        with open(work / "setup.cfg", "a") as f:
+            f.write(_config(group))
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
     env["OMP_NUM_THREADS"] = "1"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -255,6 +303,15 @@ def write_report(results: list[dict], command: str) -> None:
              "bugs would silently corrupt results and runs, for each mutant, the tests of the "
              "group's test files that cover the mutated function. A survivor is either "
              "equivalent to the original (listed with the reason) or a gap in the tests.", "",
+             "Why mutmut and not cosmic-ray: mutmut 3 imports the project and its tests once "
+             "(`process_isolation = forkserver`, the setting for torch) and forks a worker per "
+             "mutant that runs only the tests a traced run saw calling the mutated function; "
+             "cosmic-ray starts the test command afresh for every mutant. Here importing torch, "
+             "camp and ManiSkill takes 3.7 CPU s and one pytest run of a single Memory-Manip "
+             "predicate test 4.7 CPU s, while a mutant of `camp/data/normalize.py` cost mutmut "
+             "0.4 CPU s on average (186 in 1.3 CPU min). mutmut also takes this layout as it is: "
+             "several top-level packages (`source_paths`), the files to mutate picked by "
+             "`only_mutate`, mutants picked by function name.", "",
              f"Command: `{command}`", "",
              "| group | mutated | tests | mutants | killed | survived (equivalent) | other | kill rate | CPU |",
              "|---|---|---|---|---|---|---|---|---|"]
@@ -297,6 +354,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="run this group (repeatable); default every group")
     p.add_argument("--work", type=Path, default=Path("/tmp/camp-mutation"),
                    help="scratch folder for the mutated copies")
+    p.add_argument("--retest", action="store_true",
+                   help="run an earlier run's survivors again with the current tests")
+    p.add_argument("--resume", action="store_true",
+                   help="go on with an interrupted group's run instead of starting it afresh")
     p.add_argument("--report-only", action="store_true",
                    help="rewrite the report from the results.json of earlier runs")
     args = p.parse_args(argv)
@@ -304,11 +365,12 @@ def main(argv: list[str] | None = None) -> int:
     if mutmut is None and not args.report_only:
         raise SystemExit("mutmut is not installed: pip install mutmut==3.8.1 "
                          "(the `mutation` extra: pip install -e '.[mutation]')")
-    names = args.group or list(GROUPS)
+    names = list(dict.fromkeys(args.group or GROUPS))
     if not args.report_only:
         for name in names:
             print(f"[mutation] {name} ...", flush=True)
-            r = run_group(name, args.work, mutmut)
+            r = (retest_group(name, args.work, mutmut) if args.retest
+                 else run_group(name, args.work, mutmut, args.resume))
             c = _counts(r["statuses"])
             print(f"[mutation] {name}: {c} in {r['cpu_s'] / 60:.1f} CPU min", flush=True)
     results = [json.loads((args.work / n / "results.json").read_text()) for n in GROUPS

@@ -138,3 +138,47 @@ def test_streaming_equals_full_sequence():
     with torch.no_grad():
         torch.testing.assert_close(mem(x2)[:, :11], full[:, :11])
         assert not torch.allclose(mem(x2)[:, 12:], full[:, 12:])
+
+
+def test_reconstruction_loss_is_zero_only_for_the_true_coefficients():
+    torch.manual_seed(0)
+    target = torch.randn(2, 7, 4, 3)
+    w = torch.tensor([1.0, 0.5, 0.25, 0.125])
+    assert float(reconstruction_loss(target.clone(), target, w)) == 0.0
+    # the sign matters: the negated coefficients cost 4x the squared norm, weighted
+    expected = float(((2 * target) ** 2).sum(-1).mul(w).sum(-1).mean())
+    assert float(reconstruction_loss(-target, target, w)) == pytest.approx(expected, rel=1e-5)
+    # every step masked out: no loss (not a division by zero)
+    none = torch.zeros(2, 7, dtype=torch.bool)
+    assert float(reconstruction_loss(-target, target, w, none)) == 0.0
+
+
+def test_consistency_skips_offsets_it_cannot_compare():
+    torch.manual_seed(0)
+    recon = torch.randn(2, 6, 4, 1)  # T = 6, L = 4
+    for offsets in ([0], [-1], [4], [6, 9]):  # N <= 0, N >= L, N >= T
+        loss = consistency_loss(recon, offsets)
+        assert float(loss) == 0.0 and torch.isfinite(loss)
+    assert float(consistency_loss(recon, [1])) > 0.0
+    # only N = 3 counts among [3, 4]: the same as [3] alone
+    torch.testing.assert_close(consistency_loss(recon, [3, 4]), consistency_loss(recon, [3]))
+    # offset 1, by hand: slot j at t against slot j + 1 at t + 1
+    by_hand = ((recon[:, :-1, :3] - recon[:, 1:, 1:]) ** 2).sum(-1).mean()
+    torch.testing.assert_close(consistency_loss(recon, [1]), by_hand)
+    # no valid pair: no loss
+    mask = torch.zeros(2, 6, dtype=torch.bool)
+    mask[:, 0] = True
+    assert float(consistency_loss(recon, [1, 2], mask)) == 0.0
+
+
+def test_two_coefficient_weights_and_the_initial_state():
+    basis = TrajectoryBasis("dct", 10, 2, gamma=1.5)
+    assert basis.weights.tolist() == pytest.approx([1.0, math.exp(-1.5)])
+    dft = TrajectoryBasis("dft", 10, 3, gamma=1.0)
+    assert dft.weights.tolist() == pytest.approx([1.0, math.exp(-0.5), math.exp(-0.5),
+                                                  math.exp(-1.0), math.exp(-1.0)])
+    mem = ActionMemory(5, 16, 2, basis, 3)
+    h, c = mem.initial_state(4)
+    assert h.shape == c.shape == (2, 4, 16) and not h.any() and not c.any()
+    coef = mem.coefficients(torch.randn(4, 7, 16))
+    assert coef.shape == (4, 7, 2, 3)

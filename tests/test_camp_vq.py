@@ -63,3 +63,27 @@ def test_perplexity_bounds():
     assert perplexity(torch.tensor([0, 0, 1, 1]), 8) == pytest.approx(2.0)
     assert usage(torch.tensor([0, 3, 3]), 8) == pytest.approx(2 / 8)
     assert math.isfinite(perplexity(torch.tensor([], dtype=torch.long), 8))
+
+
+def test_sequences_quantize_row_by_row():
+    """(B, T, d) memory states quantize to (B, T) indices, each the nearest code of its row."""
+    torch.manual_seed(0)
+    vq = VectorQuantizer(16, 4, beta=0.25)
+    h = torch.randn(3, 5, 4)
+    hq, _, idx = vq(h)
+    assert idx.shape == (3, 5) and hq.shape == h.shape
+    flat = vq.indices(h.reshape(15, 4))
+    assert torch.equal(idx.reshape(-1), flat)
+    torch.testing.assert_close(hq, vq.codebook[idx])
+
+
+def test_codebook_starts_uniform_in_plus_minus_one_over_k():
+    torch.manual_seed(0)
+    k = 64
+    cb = VectorQuantizer(k, 32, beta=0.25).codebook.detach()
+    assert cb.min() >= -1.0 / k and cb.max() <= 1.0 / k
+    assert cb.min() < -0.9 / k and cb.max() > 0.9 / k and abs(float(cb.mean())) < 0.1 / k
+
+
+def test_perplexity_of_a_single_index_is_one():
+    assert perplexity(torch.tensor([3]), 8) == pytest.approx(1.0)

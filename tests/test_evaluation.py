@@ -1,10 +1,16 @@
-"""Evaluation helpers that need no trained policy: the confidence interval and seed hygiene."""
+"""Evaluation: the confidence interval, seed hygiene, and what it counts for scripted policies
+whose outcomes are known (a success is a success, a memory failure is counted with its kind)."""
 
 from __future__ import annotations
 
+import json
+
+import numpy as np
 import pytest
 
-from camp.evaluation import EVAL_SEED_OFFSET, EpisodeResult, evaluate_policy, wilson_interval
+import pusht_tasks
+from camp.evaluation import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult, evaluate_policy,
+                             wilson_interval)
 
 
 def test_wilson_interval_known_values():
@@ -34,8 +40,6 @@ class _HoldStill:
         pass
 
     def act(self, obs):
-        import numpy as np
-
         return np.array([256.0, 256.0], np.float32)
 
 
@@ -70,13 +74,6 @@ def test_side_by_side_video_runs_each_policy_on_the_same_episode(tmp_path):
 
 
 # ------------------------------------------------------------------ outcomes a user relies on
-import json  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import pusht_tasks  # noqa: E402
-from camp.evaluation import EvalResult  # noqa: E402
-
 TASK = "MemoryT/MultiGoals-v0"
 
 

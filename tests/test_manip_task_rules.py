@@ -285,3 +285,46 @@ def test_stack_lego_retrying_the_returned_block_fails():
     assert [s[0] for s in statuses] == [0, 0, 0, 1, 1, 1, 2, 2, 2]
     assert fails == [False] * 8 + [True]
     assert SL.on_base(ep, on_base) and not SL.on_base(ep, on_base + [SL.BASE_HALF[0] + EPS, 0, 0])
+
+
+# ------------------------------------------------------------------------------ boundaries and types
+def test_thresholds_are_strict():
+    """On a threshold exactly is on the failing side of it (the definitions say "below" and
+    "within"); the positions are built so that the distances are exact in floating point."""
+    ep = FS.FindSodaEpisode(front_x=0.25, center_y=0.0, soda=0)
+    assert not FS.soda_visible([0.25, 0.0, 0.05], ep)
+    on = [0.0, 0.0, BS.CUBE_HALF]
+    assert not BS.is_failure(on, [0.0, 0.0, -0.02])
+    sl = SL.StackLegoEpisode(row_x=0.0, base_y=0.0, good=1)
+    assert not SL.on_base(sl, [SL.BASE_HALF[0], 0.0, 0.0])
+    assert not SL.on_base(sl, [0.0, 0.0, SL.ON_BASE_Z])
+    assert SL.on_base(sl, [0.0, 0.0, 0.0])
+    spot = SL.block_spot(sl, 0)  # (0, -0.13)
+
+    def returned(p0):
+        poses = np.zeros((2, 7))
+        poses[:, 3] = 1.0
+        poses[0, :3] = p0
+        poses[1, :3] = [*SL.block_spot(sl, 1), 0.0]
+        return SL.update_status(np.array([SL.TRIED, 0]), sl, poses)[0][0]
+
+    assert returned([spot[0] + SL.BACK_TOL, spot[1], 0.0]) == SL.TRIED
+    assert returned([spot[0], spot[1], 0.005]) == SL.TRIED
+    assert returned([spot[0], spot[1], 0.0]) == SL.RETURNED
+
+
+def test_statuses_and_lit_bulbs_have_their_types():
+    """Progress comes back as int64 statuses (whatever the caller kept, e.g. the float vector of
+    a saved state) and the bulbs as booleans."""
+    assert FS.update_status(np.zeros(3), np.zeros(3))[0].dtype == np.int64
+    assert UB.update_status(np.zeros(3), np.zeros(3))[0].dtype == np.int64
+    pi = _episode(PI, deep=0)
+    assert PI.update_status(np.zeros(3), pi, _peg_in(pi, 0, 0.1))[0].dtype == np.int64
+    sl = _episode(SL, good=0)
+    poses = np.zeros((2, 7))
+    poses[:, 3] = 1.0
+    assert SL.update_status(np.zeros(2), sl, poses)[0].dtype == np.int64
+    bl = _button_episode()
+    status, held, _ = BL.update_progress(np.zeros(3), np.zeros(3), bl, np.zeros(3))
+    assert status.dtype == np.int64 and held.dtype == np.int64
+    assert BL.lit_bulbs(bl, [0, BL.PRESS_DEPTH, 0]).dtype == np.bool_

@@ -277,3 +277,71 @@ def test_pusht_success_is_the_coverage_threshold(lo, hi, success):
     assert lo < info["coverage"] < hi
     assert info["is_success"] == success and term == success and info["failure"] is None
     assert reward == pytest.approx(min(info["coverage"] / SUCCESS_COVERAGE, 1.0))
+
+
+# ------------------------------------------------------------------------------ boundaries
+def test_progress_starts_as_three_unset_flags_at_every_reset():
+    for task_id, keys in (("MemoryT/MultiGoals-v0", ("done", "left")),
+                          ("MemoryT/FindTrack-v0", ("tried", "left"))):
+        env = pusht_tasks.make_env(task_id)
+        env.reset(seed=0)
+        if task_id.endswith("MultiGoals-v0"):
+            _at(env, [MG.REGION_CENTERS[0]])
+        else:
+            _at(env, [_mouth_cog(0)])
+        env.reset(seed=1)
+        p = env.unwrapped.privileged_info()
+        for k in keys:
+            assert p[k].dtype == np.bool_ and p[k].shape == (3,) and not p[k].any(), (task_id, k)
+        if "order" in p:
+            assert p["order"].dtype == np.int64 and p["order"].tolist() == [-1, -1, -1]
+
+
+def test_multi_goals_radii_are_strict():
+    """Exactly on the done radius is not done; exactly on the exit radius has not left."""
+    env = _multi_goals()
+    c = MG.REGION_CENTERS[0]
+    reward, _, _ = _at(env, [_offset(c, MG.DONE_RADIUS)])
+    assert math.dist(env.unwrapped.sim.block_cog(0), c) == MG.DONE_RADIUS and reward == 0.0
+    _at(env, [c])
+    _at(env, [_offset(c, MG.EXIT_RADIUS)])
+    assert not env.unwrapped.privileged_info()["left"][0]
+    _at(env, [_offset(c, MG.EXIT_RADIUS + 1.0)])
+    reward, term, info = _at(env, [_offset(c, MG.DONE_RADIUS)])
+    assert not term and info["failure"] is None  # on the radius: not back inside
+
+
+def test_swap_tolerance_is_strict():
+    env = _swap_env("MemoryT/SwapDirect-v0", 0)
+    t = env.unwrapped.privileged_info()["targets"]
+    reward, term, info = _at(env, [_offset(t[0], SD.SWAP_TOLERANCE), t[1]])
+    assert env.unwrapped.privileged_info()["errors"][0] == SD.SWAP_TOLERANCE
+    assert not info["is_success"] and not term
+
+
+def test_find_track_boundaries():
+    env = _find_track()
+    u = env.unwrapped
+    # the goal radius is strict
+    reward, term, info = _at(env, [_offset(FT.GOAL_CENTER, FT.GOAL_RADIUS)])
+    assert not info["is_success"]
+    # on the try margin exactly: not trying; on the inset edge exactly: trying
+    _at(env, [_mouth_cog(1, top_above_band_bottom=FT.TRY_MARGIN)])
+    assert not u.privileged_info()["tried"].any()
+    x0, x1 = FT.TRACKS[1]
+    for cx in (x0 + FT.TRY_INSET, x1 - FT.TRY_INSET):
+        env.reset(seed=0)
+        _at(env, [(cx, FT.BAND_BOTTOM + 0.5 + 45.0)])
+        assert u.privileged_info()["tried"].tolist() == [False, True, False], cx
+    # a CoG exactly on the band's top (in the open track: no stop to collide with) still counts
+    env.reset(seed=0)
+    k = u.privileged_info()["open_track"]
+    _at(env, [(sum(FT.TRACKS[k]) / 2, FT.BAND_TOP)])
+    assert u.track_at_mouth() == k
+    # leaving: exactly the leave margin below, or exactly on the track's edge, has not left
+    for cog in (_mouth_cog(1, top_above_band_bottom=FT.LEAVE_MARGIN), (x0, FT.BAND_BOTTOM + 0.5 + 45.0),
+                (x1, FT.BAND_BOTTOM + 0.5 + 45.0)):
+        env.reset(seed=0)
+        _at(env, [_mouth_cog(1)])
+        _at(env, [cog])
+        assert not u.privileged_info()["left"][1], cog
