@@ -155,6 +155,12 @@ EQUIVALENT: dict[str, str] = {
         "`BASE_HALF[1]` for `BASE_HALF[0]`: the base is square (both 3 cm)",
     "maniskill_tasks.definitions.stack_lego.x_update_status__mutmut_11":
         "`pose[:4]` for `pose[:3]`: only `p[:2]` and `p[2]` are read, the same in both",
+    "maniskill_tasks.definitions.stack_lego.x_is_success__mutmut_4":
+        "`pose[:4]` for `pose[:3]`: only `p[:2]` and `p[2]` are read",
+    "maniskill_tasks.definitions.stack_lego.x_is_success__mutmut_21":
+        "`pose[3:8]` for `pose[3:7]`: a pose has 7 entries, the slices are the same",
+    "maniskill_tasks.definitions.uncover_blocks.x_block_visible__mutmut_15":
+        "`reshape(-2, 3)`: numpy takes any negative size as the one to infer, like -1",
     "camp.nn.vq.x_perplexity__mutmut_5":
         "`bincount` without `minlength`: the unused codes' zero counts are dropped either way "
         "(the entropy sums over `p > 0`)",
@@ -172,6 +178,8 @@ EQUIVALENT_KINDS: list[tuple[str, str]] = [
      "equivalent on a CPU-only machine: `device=None` (or no device) is the CPU, where every "
      "tensor here lives; it differs only for CUDA tensors"),
     (r"^\+.*\.astype\(None\)", "equivalent: `astype(None)` is float64, the type it replaces"),
+    (r"^\+\s+(b = np\.asarray\(block_pos, (dtype=None)?\)|for c in np\.asarray\(cover_pos, (dtype=None)?\))",
+     "equivalent: the positions are float arrays (the simulator's), which numpy keeps as they are"),
 ]
 
 STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 36: "timeout",

@@ -328,3 +328,46 @@ def test_statuses_and_lit_bulbs_have_their_types():
     status, held, _ = BL.update_progress(np.zeros(3), np.zeros(3), bl, np.zeros(3))
     assert status.dtype == np.int64 and held.dtype == np.int64
     assert BL.lit_bulbs(bl, [0, BL.PRESS_DEPTH, 0]).dtype == np.bool_
+
+
+def _quat_with_up_cos(c):
+    """A quaternion (tilted about x) whose ``up_cos`` is exactly ``c``: the float nearest the
+    exact tilt, moved ulp by ulp until ``up_cos`` lands on ``c``."""
+    x0 = np.sqrt((1 - c) / 2)
+    w = np.sqrt(1 - x0 * x0)
+    for i in range(4096):
+        for x in (x0 + i * np.spacing(x0), x0 - i * np.spacing(x0)):
+            if SL.up_cos([w, x, 0.0, 0.0]) == c:
+                return np.array([w, x, 0.0, 0.0])
+    raise AssertionError(f"no float quaternion near the tilt with up_cos == {c}")
+
+
+def test_success_thresholds_are_strict():
+    """Exactly on a tolerance is outside it: a block exactly 4 mm low, exactly 12 mm off centre
+    or tilted exactly 6 degrees is not seated, and a cover whose footprint or rim ends exactly at
+    the block does not hide it (the predicates use strict comparisons; a `<=` would count these)."""
+    sl = SL.StackLegoEpisode(row_x=0.0, base_y=0.0, good=0)
+    w = SL.RELEASED_WIDTH
+
+    def seated(p, quat=(1.0, 0.0, 0.0, 0.0)):
+        poses = np.zeros((2, 7))
+        poses[:, 3] = 1.0
+        poses[0, :3] = p
+        poses[0, 3:] = quat
+        poses[1, :3] = [*SL.block_spot(sl, 1), 0.0]
+        return SL.is_success(sl, poses, w)
+
+    assert seated([0.0, 0.0, SL.BASE_TOP]) and not seated([SL.CENTRED_TOL, 0.0, SL.BASE_TOP])
+    low = SL.BASE_TOP - SL.SEATED_TOL  # exact: the difference of the two floats is SEATED_TOL
+    assert abs(low - SL.BASE_TOP) == SL.SEATED_TOL
+    assert seated([0.0, 0.0, low + EPS]) and not seated([0.0, 0.0, low])
+    tilt = _quat_with_up_cos(SL.UPRIGHT_COS)
+    assert not seated([0.0, 0.0, SL.BASE_TOP], tilt)
+    assert seated([0.0, 0.0, SL.BASE_TOP], [tilt[0], tilt[1] * 0.99, 0.0, 0.0])
+    ub = UB.UncoverBlocksEpisode(row_x=0.0, center_y=0.0, block=1)
+    block = np.array([0.0, 0.0, UB.BLOCK_HALF])
+    assert UB.block_visible(block, [[UB.COVER_HALF[0], 0.0, 0.0]])  # the rim's edge exactly on it
+    assert not UB.block_visible(block, [[UB.COVER_HALF[0] - EPS, 0.0, 0.0]])
+    rim = block[2] + UB.BLOCK_HALF + 0.01
+    assert UB.block_visible(block, [[0.0, 0.0, rim]]) and not UB.block_visible(block, [[0.0, 0.0, rim - EPS]])
+    assert UB.cover_xy(ub, 1).tolist() == [0.0, 0.0]
