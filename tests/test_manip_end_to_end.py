@@ -15,7 +15,7 @@ from camp.base import load  # noqa: E402
 from camp.data import load_dataset  # noqa: E402
 from cli.main import cli  # noqa: E402
 
-TASK = "MemoryManip/OpenDoor-v0"
+TASK = "MemoryManip/OpenDoor-v1"
 
 
 def test_open_door_collect_train_eval(tmp_path):

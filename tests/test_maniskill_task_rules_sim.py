@@ -26,7 +26,7 @@ def _pose(p):
 
 
 def test_stack_lego_a_seated_block_counts_only_once_released():
-    env = maniskill_tasks.make_env("MemoryManip/StackLego-v0", obs_mode="state")
+    env = maniskill_tasks.make_env("MemoryManip/StackLego-v1", obs_mode="state")
     try:
         env.reset(seed=5)
         expert = maniskill_tasks.make_expert(env)
@@ -54,7 +54,7 @@ def test_stack_lego_a_seated_block_counts_only_once_released():
 
 
 def test_probe_insert_putting_the_peg_back_into_a_left_hole_is_reprobed_hole():
-    env = maniskill_tasks.make_env("MemoryManip/ProbeInsert-v0", obs_mode="state")
+    env = maniskill_tasks.make_env("MemoryManip/ProbeInsert-v1", obs_mode="state")
     try:
         obs, _ = env.reset(seed=0, options={"deep": 2})
         task = env.unwrapped.base_env
@@ -77,7 +77,7 @@ def test_probe_insert_putting_the_peg_back_into_a_left_hole_is_reprobed_hole():
 
 
 def test_block_swap_a_cube_off_the_table_is_the_failure():
-    env = maniskill_tasks.make_env("MemoryManip/BlockSwap-v0", obs_mode="state")
+    env = maniskill_tasks.make_env("MemoryManip/BlockSwap-v1", obs_mode="state")
     try:
         obs, _ = env.reset(seed=0)
         task = env.unwrapped.base_env
