@@ -206,6 +206,29 @@ def _config(group: dict) -> str:
     return "\n".join(lines)
 
 
+def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: str) -> dict:
+    """``mutmut run`` on the mutants ``names`` (patterns) in the scratch copy ``work``, one child
+    at a time; its exit code, CPU and wall seconds, the group's statuses and the survivors' diffs."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
+    env["OMP_NUM_THREADS"] = "1"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.time()
+    with open(work / log_name, "w") as log:
+        proc = subprocess.run([mutmut, "run", "--max-children", "1", *names], cwd=work, env=env,
+                              stdout=log, stderr=subprocess.STDOUT)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    statuses = _statuses(work, group["mutants"])
+    survivors = {}
+    for m, s in statuses.items():
+        if s != "killed":
+            diff = subprocess.run([mutmut, "show", m], cwd=work, env=env, capture_output=True,
+                                  text=True).stdout
+            survivors[m] = {"status": s, "diff": diff.strip()}
+    return {"exit_code": proc.returncode, "cpu_s": cpu, "wall_s": time.time() - t0,
+            "statuses": statuses, "survivors": survivors}
+
+
 def retest_group(name: str, work_root: Path, mutmut: str) -> dict:
     """Run an earlier run's survivors again against the current tests (copied into its scratch
     copy), so that a test added for a survivor is shown to kill it."""
@@ -214,25 +237,10 @@ def retest_group(name: str, work_root: Path, mutmut: str) -> dict:
     old = json.loads((work / "results.json").read_text())
     names = [m for m, s in old["statuses"].items() if s != "killed"]
     shutil.copytree(ROOT / "tests", work / "tests", dirs_exist_ok=True)
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
-    env["OMP_NUM_THREADS"] = "1"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.time()
-    with open(work / "mutmut_retest.log", "w") as log:
-        proc = subprocess.run([mutmut, "run", "--max-children", "1", *names], cwd=work, env=env,
-                              stdout=log, stderr=subprocess.STDOUT)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    statuses = _statuses(work, group["mutants"])
-    survivors = {}
-    for m, s in statuses.items():
-        if s != "killed":
-            diff = subprocess.run([mutmut, "show", m], cwd=work, env=env, capture_output=True,
-                                  text=True).stdout
-            survivors[m] = {"status": s, "diff": diff.strip()}
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    old.update(statuses=statuses, survivors=survivors, exit_code=proc.returncode,
-               cpu_s=round(old["cpu_s"] + cpu, 1), wall_s=round(old["wall_s"] + time.time() - t0, 1),
-               retested=len(names))
+    r = _mutmut(work, group, names, "mutmut_retest.log", mutmut)
+    old.update(statuses=r["statuses"], survivors=r["survivors"], exit_code=r["exit_code"],
+               cpu_s=round(old["cpu_s"] + r["cpu_s"], 1),
+               wall_s=round(old["wall_s"] + r["wall_s"], 1), retested=len(names))
     (work / "results.json").write_text(json.dumps(old, indent=2))
     return old
 
@@ -259,25 +267,11 @@ def run_group(name: str, work_root: Path, mutmut: str, resume: bool = False) -> 
         _copy_tree(work)
         with open(work / "setup.cfg", "a") as f:
             f.write(_config(group))
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
-    env["OMP_NUM_THREADS"] = "1"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.time()
-    with open(work / "mutmut.log", "w") as log:
-        proc = subprocess.run([mutmut, "run", "--max-children", "1", *group["mutants"]], cwd=work,
-                              env=env, stdout=log, stderr=subprocess.STDOUT)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    statuses = _statuses(work, group["mutants"])
-    survivors = {}
-    for m, s in statuses.items():
-        if s != "killed":
-            diff = subprocess.run([mutmut, "show", m], cwd=work, env=env, capture_output=True,
-                                  text=True).stdout
-            survivors[m] = {"status": s, "diff": diff.strip()}
+    r = _mutmut(work, group, group["mutants"], "mutmut.log", mutmut)
     result = {"group": name, "files": group["files"], "tests": group["tests"],
-              "patterns": group["mutants"], "exit_code": proc.returncode, "cpu_s": round(cpu, 1),
-              "wall_s": round(time.time() - t0, 1), "statuses": statuses, "survivors": survivors}
+              "patterns": group["mutants"], "exit_code": r["exit_code"],
+              "cpu_s": round(r["cpu_s"], 1), "wall_s": round(r["wall_s"], 1),
+              "statuses": r["statuses"], "survivors": r["survivors"]}
     (work / "results.json").write_text(json.dumps(result, indent=2))
     return result
 
