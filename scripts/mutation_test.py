@@ -39,7 +39,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT = ROOT / "docs" / "mutation_report.md"
-SOURCES = ["camp", "pusht_tasks", "maniskill_tasks", "cli"]
+SOURCES = ["camp", "pusht_tasks", "maniskill_tasks", "memory_manip", "cli"]
 # mutmut's names: <module>.x_<function>__mutmut_<n>, methods <module>.xǁ<Class>ǁ<method>__mutmut_<n>
 C = "ǁ"
 
@@ -56,7 +56,7 @@ def _m(module: str, *functions: str) -> list[str]:
     return out
 
 
-_MANIP = "maniskill_tasks.definitions"
+_MANIP = "memory_manip"
 GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
     "normalize": {
         "files": ["camp/data/normalize.py"],
@@ -81,7 +81,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
         "tests": ["tests/test_pusht_task_rules.py"],
     },
     "manip_rules": {
-        "files": [f"maniskill_tasks/definitions/{t}.py" for t in
+        "files": [f"memory_manip/{t}.py" for t in
                   ("find_soda", "open_door", "block_swap", "uncover_blocks", "button_lightbulb",
                    "probe_insert", "stack_lego")],
         "mutants": _m(f"{_MANIP}.find_soda", "update_status", "is_success", "soda_visible")
@@ -151,15 +151,15 @@ EQUIVALENT: dict[str, str] = {
     "pusht_tasks.multi_goals.xǁMultiGoalsEnvǁ_update_task__mutmut_21":
         "`reward = 1` for `reward += 1`: two regions done in one step would need the T within "
         "30 px of two centres that are at least 240 px apart",
-    "maniskill_tasks.definitions.stack_lego.x_on_base__mutmut_10":
+    "memory_manip.stack_lego.x_on_base__mutmut_10":
         "`BASE_HALF[1]` for `BASE_HALF[0]`: the base is square (both 3 cm)",
-    "maniskill_tasks.definitions.stack_lego.x_update_status__mutmut_11":
+    "memory_manip.stack_lego.x_update_status__mutmut_11":
         "`pose[:4]` for `pose[:3]`: only `p[:2]` and `p[2]` are read, the same in both",
-    "maniskill_tasks.definitions.stack_lego.x_is_success__mutmut_4":
+    "memory_manip.stack_lego.x_is_success__mutmut_4":
         "`pose[:4]` for `pose[:3]`: only `p[:2]` and `p[2]` are read",
-    "maniskill_tasks.definitions.stack_lego.x_is_success__mutmut_21":
+    "memory_manip.stack_lego.x_is_success__mutmut_21":
         "`pose[3:8]` for `pose[3:7]`: a pose has 7 entries, the slices are the same",
-    "maniskill_tasks.definitions.uncover_blocks.x_block_visible__mutmut_15":
+    "memory_manip.uncover_blocks.x_block_visible__mutmut_15":
         "`reshape(-2, 3)`: numpy takes any negative size as the one to infer, like -1",
     "camp.nn.vq.x_perplexity__mutmut_5":
         "`bincount` without `minlength`: the unused codes' zero counts are dropped either way "

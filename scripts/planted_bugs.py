@@ -44,7 +44,7 @@ BUGS: dict[str, tuple[str, str, str, str, list[str]]] = {
         ["tests/test_pusht_task_rules.py", "tests/test_evaluation.py"]),
     "stack_lego_unreleased": (
         "Stack-Lego success counted without releasing the block",
-        "maniskill_tasks/definitions/stack_lego.py",
+        "memory_manip/stack_lego.py",
         "up_cos(pose[3:7]) > UPRIGHT_COS and gripper_width >= RELEASED_WIDTH)",
         "up_cos(pose[3:7]) > UPRIGHT_COS)",
         ["tests/test_manip_task_rules.py", "tests/test_maniskill_task_rules_sim.py"]),

@@ -1,6 +1,6 @@
 """Memory-Manip-Bench success and failure predicates, on scripted trajectories of the task state.
 
-The predicates live once, simulator-free, in :mod:`maniskill_tasks.definitions` and both 3D
+The predicates live once, simulator-free, in :mod:`memory_manip` and both 3D
 simulators use them. Here each one is driven through a scripted sequence of object states (drawer
 openings, cover heights, button depressions, peg and block poses): every failure is committed
 by a trajectory that commits it, and every success is refused by its near misses (not released,
@@ -13,17 +13,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from needs import need
-
-need("maniskill_tasks", "the Memory-Manip-Bench definitions are imported through their package")
-
-from maniskill_tasks.definitions import block_swap as BS  # noqa: E402
-from maniskill_tasks.definitions import button_lightbulb as BL  # noqa: E402
-from maniskill_tasks.definitions import find_soda as FS  # noqa: E402
-from maniskill_tasks.definitions import open_door as OD  # noqa: E402
-from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
-from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
-from maniskill_tasks.definitions import uncover_blocks as UB  # noqa: E402
+from memory_manip import block_swap as BS
+from memory_manip import button_lightbulb as BL
+from memory_manip import find_soda as FS
+from memory_manip import open_door as OD
+from memory_manip import probe_insert as PI
+from memory_manip import stack_lego as SL
+from memory_manip import uncover_blocks as UB
 
 EPS = 1e-4
 

@@ -16,8 +16,8 @@ maniskill_tasks = need("maniskill_tasks", "the Memory-Manip-Bench tasks run on M
 import torch  # noqa: E402
 from mani_skill.utils.structs.pose import Pose  # noqa: E402
 
-from maniskill_tasks.definitions import probe_insert as PI  # noqa: E402
-from maniskill_tasks.definitions import stack_lego as SL  # noqa: E402
+from memory_manip import probe_insert as PI  # noqa: E402
+from memory_manip import stack_lego as SL  # noqa: E402
 
 
 def _pose(p):
