@@ -33,7 +33,10 @@ def test_version_1_checkpoint_acts_as_saved(name, cls):
     for o in obs:
         a, state = est.predict(o, state)
         rollout.append(a)
-    np.testing.assert_array_equal(np.stack(rollout), expected["rollout"])
+    # equal up to float rounding: CPUs with other vector units sum in another order (1e-6 seen);
+    # a weight read under the wrong name or left at its initial value moves actions by O(1)
+    np.testing.assert_allclose(np.stack(rollout), expected["rollout"], rtol=0, atol=1e-4)
     pol = est.as_policy()
     pol.reset(seed=5)
-    np.testing.assert_array_equal(np.stack([pol.act(o) for o in obs]), expected["keyed"])
+    np.testing.assert_allclose(np.stack([pol.act(o) for o in obs]), expected["keyed"], rtol=0,
+                               atol=1e-4)
