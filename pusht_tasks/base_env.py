@@ -94,6 +94,23 @@ class MemoryTEnv(gym.Env):
     def _set_hidden_vector(self, vec: np.ndarray) -> None:
         """Inverse of :meth:`_hidden_vector`."""
 
+    #: what a memory has to hold, as ``{name: slice of the hidden vector}`` (override)
+    memory_slices: dict[str, slice] = {}
+
+    def memory_targets(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """The hidden state a policy must remember, from :meth:`get_state` rows ``(S, D)``:
+        ``{name: (S, k)}`` (empty for Push-T, which needs no memory). Probes of a trained
+        memory (``camp-cli probe``) ask whether it holds these."""
+        if not self.memory_slices:
+            return {}
+        states = np.asarray(states, dtype=np.float64)
+        width = self.sim.physical_state_size + len(self._hidden_vector()) + 1
+        if states.ndim != 2 or states.shape[1] != width:
+            raise ValueError(f"states of shape {states.shape}; {type(self).__name__}.get_state() "
+                             f"rows are ({width},): are these states of another task?")
+        n = self.sim.physical_state_size
+        return {name: states[:, n + sl.start:n + sl.stop] for name, sl in self.memory_slices.items()}
+
     def _extra_info(self) -> dict:
         """Visible, task-specific ``info`` entries (never the hidden variable)."""
         return {}

@@ -140,6 +140,8 @@ class FindTrackEnv(MemoryTEnv):
         success = math.hypot(cx - GOAL_CENTER[0], cy - GOAL_CENTER[1]) < GOAL_RADIUS
         return float(success), success and failure is None, failure
 
+    memory_slices = {"tried": slice(1, 4)}  # the tracks tried
+
     def _hidden_vector(self) -> np.ndarray:
         return np.concatenate([[self._open], self._tried, self._left]).astype(np.float64)
 

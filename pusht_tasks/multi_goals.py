@@ -87,6 +87,8 @@ class MultiGoalsEnv(MemoryTEnv):
                 reward += 1.0
         return reward, bool(self._done.all()) and failure is None, failure
 
+    memory_slices = {"done": slice(0, 3)}  # the regions done
+
     def _hidden_vector(self) -> np.ndarray:
         return np.concatenate([self._done, self._left, self._order]).astype(np.float64)
 

@@ -86,6 +86,8 @@ class SwapDirectEnv(MemoryTEnv):
         success = max(self._errors()) < SWAP_TOLERANCE
         return float(success), success, None
 
+    memory_slices = {"start_cogs": slice(0, 4)}  # where the two blocks started
+
     def _hidden_vector(self) -> np.ndarray:
         return np.concatenate([self._start_cogs.ravel(), self._assignment]).astype(np.float64)
 

@@ -1,0 +1,451 @@
+"""What does a trained memory hold? Linear probes, codebook use, reconstruction, and handover.
+
+Two analyses of the paper's "what the memory holds" section, for any task and any model:
+
+:func:`probe_memory`
+    Runs the memory over demonstrations, teacher-forced on their own observations and executed
+    actions exactly as in training, and fits least-squares linear probes from the LSTM state
+    ``h_t``, the memory code ``m_t``, the observation alone, and code plus observation (what the
+    head sees) to the task's hidden state (:func:`memory_targets`). Even episodes fit a probe,
+    odd ones score it. For a VQ memory the code index alone is scored by a lookup table (each
+    code predicts the majority flags of the training steps it quantized: the most any head can
+    read from the discrete code), and the codebook's use is reported (perplexity, dead codes).
+    ``L_rec`` of the model on the demonstrations is measured, and the training's own record of
+    it before finetuning is read from the run's history where the folder has one.
+:func:`handover`
+    Feeds the policy an expert demonstration step by step up to a decision point (the hidden
+    flags have changed ``after`` times: Multi-Goals' second region done, Find-Track's first
+    blocked track tried), then lets it drive from the demonstration's exact state. The only right
+    move depends on what happened before, so a policy whose memory holds the expert's history
+    picks it; a memoryless one is guessing.
+
+``camp-cli probe`` and ``camp-cli handover`` run them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+#: steps after a hidden flag turns on that count as a "decision window" (the next sub-goal is
+#: chosen there, so that is when the memory has to be right)
+DECISION_STEPS = 40
+#: fresh demonstrations for the handover: far from training (seeds 0 up) and evaluation (10^6 up)
+HANDOVER_SEED = 200_000
+
+
+# --- what is hidden -----------------------------------------------------------------------------
+def memory_targets(task_id: str, env_states: Sequence[Any], hidden: str | None = None,
+                   lengths: Sequence[int] | None = None) -> dict[str, np.ndarray]:
+    """Per-step hidden state to probe for, ``{name: (S, k)}`` over the episodes' steps.
+
+    ``hidden`` (``"START:STOP"``) takes those columns of flat ``env_states`` (any task);
+    without it the task says what its memory has to hold (``env.memory_targets``: Multi-Goals'
+    done flags, Find-Track's tried tracks, Swap's start positions). With ``lengths`` each
+    episode contributes its first ``lengths[i]`` rows (a recording's ``T + 1`` states cut to the
+    ``T`` before each action, the steps the memory sees), else all of them.
+    """
+    if lengths is not None:
+        if len(lengths) != len(env_states):
+            raise ValueError(f"{len(lengths)} lengths for {len(env_states)} episodes")
+        env_states = [_flat_states(s)[:int(n)] for s, n in zip(env_states, lengths)]
+    if hidden is not None:
+        try:
+            lo, hi = (int(v) for v in hidden.split(":"))
+        except ValueError:
+            raise ValueError(f"--hidden {hidden!r}: give START:STOP, e.g. 10:13") from None
+        rows = [_flat_states(s)[:, lo:hi] for s in env_states]
+        if not rows or rows[0].shape[1] == 0:
+            raise ValueError(f"--hidden {hidden!r} selects no columns of env_states")
+        return {f"env_states[{lo}:{hi}]": np.concatenate(rows)}
+    from camp import envs
+
+    env = envs.make_env(task_id)
+    try:
+        env.reset(seed=0)  # (the layout of a state is known once there is one)
+        read = getattr(env.unwrapped, "memory_targets", None)
+        if read is None:
+            raise ValueError(f"{task_id} does not say what its memory holds; give the columns "
+                             f"of its env_states to probe with --hidden START:STOP")
+        parts: dict[str, list[np.ndarray]] = {}
+        for states in env_states:
+            for name, values in read(_flat_states(states)).items():
+                parts.setdefault(name, []).append(values)
+    finally:
+        env.close()
+    if not parts:
+        raise ValueError(f"{task_id} has nothing hidden for a memory to hold (Push-T needs no "
+                         f"memory); probe a memory task, or give --hidden START:STOP")
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def _flat_states(states: Any) -> np.ndarray:
+    if states is None:
+        raise ValueError("the demonstrations have no env_states; collect them with camp-cli "
+                         "collect (it records them) to probe for the hidden state")
+    if isinstance(states, dict):
+        return np.concatenate([_flat_states(v).reshape(len(_flat_states(v)), -1)
+                               for v in states.values()], 1)
+    return np.asarray(states, dtype=np.float64).reshape(len(states), -1)
+
+
+# --- the memory over demonstrations -------------------------------------------------------------
+@dataclass
+class MemoryTrace:
+    """The memory's view of every demonstration step (teacher-forced, as in training)."""
+
+    h: np.ndarray            # (S, d_h) LSTM state, top layer
+    code: np.ndarray         # (S, d_m) memory code m_t (after VQ)
+    index: np.ndarray | None  # (S,) code index, None without VQ
+    obs: np.ndarray          # (S, d_o) normalized low-dim observation
+    episode: np.ndarray      # (S,) episode number
+    rec_loss: float          # mean L_rec over the steps
+    num_codes: int | None
+
+
+@torch.no_grad()
+def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
+    """Run ``est``'s memory over ``episodes`` (a fitted CAMP with a memory)."""
+    from camp.data.flat import build_flat_data
+    from camp.nn.memory import reconstruction_loss
+
+    est._check_fitted()
+    net, cfg, spec = est.model_, est.config_, est.spec_
+    if getattr(net, "memory", None) is None:
+        raise ValueError(f"this model ({type(est).__name__}) has no memory to probe; probe a "
+                         f"CAMP model (a memoryless one still runs camp-cli handover)")
+    was = net.training
+    net.eval()
+    data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
+                           est.normalizer_, cfg["horizon"], cfg["n_obs_steps"], net,
+                           torch.device("cpu"))
+    hs, ms, idxs, obs, which = [], [], [], [], []
+    rec_sum, rec_n = 0.0, 0
+    mem = net.memory
+    for i in range(data.n_episodes):
+        s, n = int(data.starts[i]), int(data.lengths[i])
+        pos = torch.arange(s, s + n)
+        images = {k: data.images[k][pos] for k in net.memory_image_keys}
+        enc = net.encode(data.lowdim[pos], images)
+        h = mem(net.memory_input(enc, data.actions[pos])[None])[0]
+        m, _, idx = net.memory_code(h)
+        rec = reconstruction_loss(mem.coefficients(h), data.targets[pos], mem.basis.weights)
+        rec_sum += float(rec) * n
+        rec_n += n
+        hs.append(h.numpy())
+        ms.append(m.numpy())
+        if idx is not None:
+            idxs.append(idx.reshape(-1).numpy())
+        obs.append(data.lowdim[pos].numpy())
+        which.append(np.full(n, i))
+    net.train(was)
+    vq = getattr(net, "vq", None)
+    return MemoryTrace(np.concatenate(hs), np.concatenate(ms),
+                       np.concatenate(idxs) if idxs else None, np.concatenate(obs),
+                       np.concatenate(which), rec_sum / max(rec_n, 1),
+                       None if vq is None else int(vq.num_codes))
+
+
+# --- probes -------------------------------------------------------------------------------------
+def _is_flags(y: np.ndarray) -> bool:
+    return bool(np.isin(y, (0.0, 1.0)).all())
+
+
+def decision_windows(y: np.ndarray, episode: np.ndarray, steps: int = DECISION_STEPS
+                     ) -> np.ndarray:
+    """Steps within ``steps`` after any flag of their episode turns on."""
+    out = np.zeros(len(y), bool)
+    for i in np.unique(episode):
+        rows = np.flatnonzero(episode == i)
+        for t in np.flatnonzero((np.diff(y[rows], axis=0) > 0.5).any(1)) + 1:
+            out[rows[t:t + steps]] = True
+    return out
+
+
+def linear_probe(X: np.ndarray, y: np.ndarray, train: np.ndarray) -> np.ndarray:
+    """Least-squares ``[X, 1] -> y`` fitted on the ``train`` rows; predictions for the others."""
+    Xb = np.concatenate([X, np.ones((len(X), 1))], 1)
+    w, *_ = np.linalg.lstsq(Xb[train], y[train], rcond=None)
+    return Xb[~train] @ w
+
+
+def code_lookup(codes: np.ndarray, y: np.ndarray, train: np.ndarray) -> np.ndarray:
+    """Held-out predictions from the code index alone: each code predicts the mean target of the
+    training steps it quantized (majority flags once rounded; the base rate for a code never
+    seen there)."""
+    base = y[train].mean(0)
+    table = {int(c): y[train & (codes == c)].mean(0) for c in np.unique(codes[train])}
+    return np.array([table.get(int(c), base) for c in codes[~train]]).reshape(-1, y.shape[1])
+
+
+@dataclass
+class ProbeRow:
+    """One feature set's probe of one hidden target."""
+
+    features: str
+    target: str
+    kind: str                 # "flags" (accuracy) or "values" (R^2)
+    per_dim: list[float]      # accuracy per flag, or R^2 per value
+    all_right: float | None   # flags: share of steps with every flag right
+    in_decision: float | None  # flags: the same within decision windows
+
+
+@dataclass
+class ProbeReport:
+    """Everything :func:`probe_memory` measured (``to_dict`` for JSON)."""
+
+    model: str
+    steps: int
+    episodes: int
+    rows: list[ProbeRow]
+    base_rates: dict[str, list[float]]
+    rec_loss: float
+    rec_loss_before_finetune: float | None
+    perplexity: float | None
+    codes_used: int | None
+    num_codes: int | None
+    rollout: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        from dataclasses import asdict
+
+        return asdict(self)
+
+
+def _score(pred: np.ndarray, truth: np.ndarray, kind: str, decision: np.ndarray | None
+           ) -> tuple[list[float], float | None, float | None]:
+    if kind == "flags":
+        hit = (pred > 0.5) == (truth > 0.5)
+        dec = float(hit[decision].all(1).mean()) if decision is not None and decision.any() else None
+        return [float(v) for v in hit.mean(0)], float(hit.all(1).mean()), dec
+    var = truth.var(0)
+    r2 = 1.0 - ((pred - truth) ** 2).mean(0) / np.where(var > 0, var, np.nan)
+    return [float(v) for v in r2], None, None
+
+
+def probe_memory(est: Any, episodes: Sequence[Any], targets: dict[str, np.ndarray],
+                 model_name: str = "") -> ProbeReport:
+    """Probe ``est``'s memory over ``episodes`` for ``targets`` (:func:`memory_targets`)."""
+    from camp.nn.vq import perplexity, usage
+
+    trace = trace_memory(est, episodes)
+    n = len(trace.episode)
+    train = trace.episode % 2 == 0
+    if train.all() or not train.any():
+        raise ValueError("probing needs at least two demonstrations (even ones fit the probe, "
+                         "odd ones score it)")
+    feats = {"lstm h_t": trace.h, "code m_t": trace.code, "observation": trace.obs,
+             "code m_t + observation": np.concatenate([trace.code, trace.obs], 1)}
+    rows, base = [], {}
+    for name, y in targets.items():
+        if len(y) != n:
+            raise ValueError(f"target {name!r} has {len(y)} rows for {n} demonstration steps: the "
+                             f"env_states do not belong to these demonstrations")
+        kind = "flags" if _is_flags(y) else "values"
+        truth = y[~train]
+        decision = decision_windows(y, trace.episode)[~train] if kind == "flags" else None
+        base[name] = [float(v) for v in (y.mean(0) if kind == "flags" else y.std(0))]
+        for fname, X in feats.items():
+            per, allr, dec = _score(linear_probe(X, y, train), truth, kind, decision)
+            rows.append(ProbeRow(fname, name, kind, per, allr, dec))
+        if trace.index is not None:
+            per, allr, dec = _score(code_lookup(trace.index, y, train), truth, kind, decision)
+            rows.append(ProbeRow("code index (lookup)", name, kind, per, allr, dec))
+    perp = used = None
+    if trace.index is not None and trace.num_codes:
+        idx = torch.as_tensor(trace.index)
+        perp = float(perplexity(idx, trace.num_codes))
+        used = int(round(usage(idx, trace.num_codes) * trace.num_codes))
+    return ProbeReport(model_name, n, len(np.unique(trace.episode)), rows, base, trace.rec_loss,
+                       _rec_before_finetune(est), perp, used, trace.num_codes)
+
+
+def _rec_before_finetune(est: Any) -> float | None:
+    """``L_rec`` on the training demos at the end of the memory's warm-up, as the training
+    recorded it (in the run's history; an inference-only folder has none)."""
+    hist = getattr(est, "history_", None) or {}
+    summary = hist.get("summary", {}) if isinstance(hist, dict) else {}
+    v = summary.get("rec_loss_before_finetune", summary.get("pretrain_final_loss_rec"))
+    return None if v is None else float(v)
+
+
+def probe_rollouts(est: Any, report: ProbeReport, episodes: Sequence[Any],
+                   targets: dict[str, np.ndarray], task_id: str, rollouts: int,
+                   obs_mode: str, hidden: str | None = None) -> None:
+    """Score the ``h_t`` probe (fitted on all demonstrations) on the policy's own closed-loop
+    episodes (evaluation seeds): a memory that knows the flags on demonstrations but not on its
+    own rollouts was driven off its training distribution. Adds ``report.rollout``."""
+    from camp import envs
+    from camp.evaluation import EVAL_SEED_OFFSET
+
+    trace = trace_memory(est, episodes)
+    env = envs.make_env(task_id, obs_mode=obs_mode)
+    policy = est.as_policy()
+    feats, states = [], []
+    for k in range(rollouts):
+        seed = EVAL_SEED_OFFSET + k
+        obs, _ = env.reset(seed=seed)
+        policy.reset(seed=seed)
+        while True:
+            states.append(np.asarray(env.unwrapped.get_state(), dtype=np.float64).reshape(-1))
+            action = policy.act(obs)
+            feats.append(policy.state["h"][0, -1].copy())  # top layer: what this step's code saw
+            obs, _, term, trunc, _ = env.step(action)
+            if term or trunc:
+                break
+    env.close()
+    live = memory_targets(task_id, [np.array(states)], hidden)
+    X = np.array(feats)
+    out = {"episodes": rollouts, "steps": len(X), "targets": {}}
+    for name, y in targets.items():
+        kind = "flags" if _is_flags(y) else "values"
+        all_train = np.ones(len(y) + len(X), bool)
+        all_train[len(y):] = False
+        pred = linear_probe(np.concatenate([trace.h, X]), np.concatenate([y, live[name]]),
+                            all_train)
+        per, allr, _ = _score(pred, live[name], kind, None)
+        out["targets"][name] = {"kind": kind, "per_dim": per, "all_right": allr}
+    report.rollout = out
+
+
+def format_probe(report: ProbeReport) -> str:
+    """The report as a readable table."""
+    lines = [f"{report.model}: {report.steps} steps of {report.episodes} demonstrations (even "
+             f"episodes fit each probe, odd ones score it)"]
+    before = ("" if report.rec_loss_before_finetune is None
+              else f"; at the end of the warm-up {report.rec_loss_before_finetune:.3f}")
+    lines.append(f"reconstruction loss L_rec on these demos: {report.rec_loss:.3f}{before}")
+    if report.num_codes:
+        lines.append(f"codebook: perplexity {report.perplexity:.1f} of {report.num_codes} codes, "
+                     f"{report.codes_used} used, {report.num_codes - report.codes_used} dead")
+    for target, base in report.base_rates.items():
+        rows = [r for r in report.rows if r.target == target]
+        kind = rows[0].kind
+        if kind == "flags":
+            commoner = [max(b, 1 - b) for b in base]
+            lines.append(f"\n{target} (flags; base rate {np.round(base, 2).tolist()}, always "
+                         f"guessing the commoner value scores {np.round(commoner, 2).tolist()})")
+            lines.append(f"  {'features':<24} {'accuracy per flag':<26} {'all right':>9} "
+                         f"{'in decision windows':>20}")
+            for r in rows:
+                dec = "-" if r.in_decision is None else f"{r.in_decision:.3f}"
+                lines.append(f"  {r.features:<24} {str(np.round(r.per_dim, 3).tolist()):<26} "
+                             f"{r.all_right:>9.3f} {dec:>20}")
+        else:
+            lines.append(f"\n{target} (values; R^2 of the held-out prediction, 1 is perfect, 0 "
+                         f"is the mean)")
+            for r in rows:
+                lines.append(f"  {r.features:<24} {np.round(r.per_dim, 3).tolist()}")
+    if report.rollout:
+        ro = report.rollout
+        lines.append(f"\nh_t probe on the policy's own {ro['episodes']} closed-loop episodes "
+                     f"({ro['steps']} steps):")
+        for name, t in ro["targets"].items():
+            extra = "" if t["all_right"] is None else f", all right {t['all_right']:.3f}"
+            metric = "accuracy" if t["kind"] == "flags" else "R^2"
+            lines.append(f"  {name}: {metric} {np.round(t['per_dim'], 3).tolist()}{extra}")
+    return "\n".join(lines)
+
+
+# --- handover -----------------------------------------------------------------------------------
+def _hidden_flags(env) -> np.ndarray:
+    targets = env.unwrapped.memory_targets(np.asarray(env.unwrapped.get_state()).reshape(1, -1))
+    return np.concatenate([np.asarray(v).reshape(-1) for v in targets.values()])
+
+
+def handover_step(env, ep, after: int) -> int | None:
+    """Steps of ``ep`` after which its hidden flags have changed ``after`` times (None if never
+    within the episode, or only at its last step, where nothing is left to decide)."""
+    env.reset(seed=ep.seed)
+    before = _hidden_flags(env)
+    changes = 0
+    for t, a in enumerate(ep.actions[:-1]):
+        env.step(a)
+        now = _hidden_flags(env)
+        if not np.array_equal(now, before):
+            changes += 1
+            before = now
+            if changes == after:
+                return t + 1
+    return None
+
+
+def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
+    """The policy's state after the demonstration's first ``upto`` steps: its memory remembers
+    what the expert did, not what the policy would have done."""
+    state = est.initial_state(1)
+    state["noise_key"][:] = seed  # as RolloutPolicy.reset(seed) keys it
+    for t in range(upto):
+        obs = {k: v[t] for k, v in ep.obs.items()}
+        state = est.observe(obs["state"] if list(obs) == ["state"] else obs, ep.actions[t], state)
+    return state
+
+
+#: task -> (changes of the hidden flags after which the policy takes over, what that moment is)
+HANDOVER_POINTS = {
+    "MemoryT/MultiGoals-v0": (2, "the second region just done: only the third is right"),
+    "MemoryT/FindTrack-v0": (1, "the first track just tried: retrying it fails"),
+}
+
+
+def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = None,
+             budget: int = 200, obs_mode: str = "keypoints") -> Counter:
+    """Outcomes of the policy taking over demonstrations at their decision point."""
+    from camp import envs
+
+    if after is None:
+        if task_id not in HANDOVER_POINTS:
+            raise ValueError(f"{task_id} has no default handover point; give --after N (hand "
+                             f"over once the hidden flags have changed N times)")
+        after = HANDOVER_POINTS[task_id][0]
+    env = envs.make_env(task_id, obs_mode=obs_mode, max_episode_steps=10_000)
+    if getattr(env.unwrapped, "memory_targets", None) is None:
+        raise ValueError(f"{task_id} does not say what its memory holds, so it has no "
+                         f"handover point")
+    outcomes: Counter = Counter()
+    try:
+        for ep in demos:
+            upto = handover_step(env, ep, after)
+            if upto is None:
+                outcomes["no handover point"] += 1
+                continue
+            state = teacher_forced_state(est, ep, upto, seed=ep.seed)
+            obs, _ = env.reset(seed=ep.seed)
+            for a in ep.actions[:upto]:
+                obs, *_ = env.step(a)
+            outcome = "time-out"
+            for _ in range(budget):
+                action, state = est.predict(obs, state)
+                obs, _, term, trunc, info = env.step(action)
+                if term or trunc:
+                    outcome = "success" if info.get("is_success") else (info.get("failure")
+                                                                         or "truncated")
+                    break
+            outcomes[outcome] += 1
+    finally:
+        env.close()
+    return outcomes
+
+
+def fresh_demos(task_id: str, episodes: int, folder: Path, obs_mode: str = "keypoints",
+                action_noise: float = 0.0) -> list:
+    """``episodes`` expert demonstrations from seeds no training or evaluation uses."""
+    from camp.data import load_dataset
+    from camp.evaluation.demos import collect_demonstrations
+
+    path = Path(folder) / "handover_demos.h5"
+    collect_demonstrations(task_id, episodes, HANDOVER_SEED, path, obs_mode=obs_mode,
+                           progress=False, action_noise=action_noise)
+    return list(load_dataset(path))
+
+
+def write_json(obj: Any, path: str | Path) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(obj, indent=2))

@@ -1,0 +1,102 @@
+"""``camp-cli probe`` and ``camp-cli handover``: what a trained memory holds, and whether the
+policy acts on it (:mod:`camp.evaluation.memory_probe`)."""
+
+from __future__ import annotations
+
+import tempfile
+
+import click
+
+
+@click.command()
+@click.option("--policy", "policy_dir", required=True, type=click.Path(exists=True, file_okay=False),
+              help="A saved CAMP policy (or a run folder holding one).")
+@click.option("--demos", required=True, type=click.Path(exists=True, dir_okay=False),
+              help="Demonstrations with env_states (camp-cli collect records them), e.g. the "
+                   "training demos or fresh ones.")
+@click.option("--task", "task_id", default=None,
+              help="Task whose hidden state to probe for (default: the demos' task).")
+@click.option("--hidden", default=None,
+              help="START:STOP columns of flat env_states to probe for instead of what the "
+                   "task names (any task).")
+@click.option("--episodes", type=click.IntRange(min=2), default=None,
+              help="Use only the first N demonstrations.")
+@click.option("--rollouts", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Also score the h_t probe on this many of the policy's own episodes.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write a JSON report.")
+def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
+          episodes: int | None, rollouts: int, out: str | None) -> None:
+    """Linear probes of the hidden task state from the memory, codebook use and L_rec."""
+    from camp.base import load, trained_obs_mode
+    from camp.data import load_dataset
+    from camp.evaluation.memory_probe import (format_probe, memory_targets, probe_memory,
+                                              probe_rollouts, write_json)
+
+    ds = load_dataset(demos, episodes=episodes, load_env_states=True)
+    task_id = task_id or ds.env_id
+    if task_id is None:
+        raise click.UsageError(f"{demos} does not record its task: pass --task")
+    eps = list(ds)
+    targets = memory_targets(task_id, [ep.env_states for ep in eps], hidden,
+                             lengths=[len(ep.actions) for ep in eps])
+    est = load(policy_dir, device="cpu")
+    report = probe_memory(est, eps, targets, model_name=policy_dir)
+    if rollouts:
+        probe_rollouts(est, report, eps, targets, task_id, rollouts,
+                       trained_obs_mode(policy_dir) or "state", hidden)
+    click.echo(format_probe(report))
+    if out:
+        write_json(report.to_dict(), out)
+        click.echo(f"wrote {out}")
+
+
+@click.command()
+@click.option("--policy", "policy_dirs", required=True, multiple=True,
+              type=click.Path(exists=True, file_okay=False),
+              help="A saved policy (repeatable: every one gets the same handovers).")
+@click.option("--task", "task_id", default=None,
+              help="Task (default: the one the first policy was trained on).")
+@click.option("--episodes", type=click.IntRange(min=1), default=40, show_default=True,
+              help="Fresh expert demonstrations to hand over from (seeds 200,000 up).")
+@click.option("--after", type=click.IntRange(min=1), default=None,
+              help="Hand over once the hidden flags have changed this many times (default: "
+                   "the task's decision point, e.g. Multi-Goals' second region done).")
+@click.option("--budget", type=click.IntRange(min=1), default=200, show_default=True,
+              help="Policy steps after the handover.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write a JSON report.")
+def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, after: int | None,
+             budget: int, out: str | None) -> None:
+    """Teacher-force an expert's history into the policy, then let it decide where to go."""
+    import json
+
+    from camp.base import load, trained_obs_mode
+    from camp.evaluation.memory_probe import HANDOVER_POINTS, fresh_demos, handover as run
+    from camp.evaluation.memory_probe import write_json
+
+    first = json.loads((_folder(policy_dirs[0]) / "config.json").read_text())
+    task_id = task_id or first.get("spec", {}).get("env_id")
+    if task_id is None:
+        raise click.UsageError("the policy does not record its task: pass --task")
+    obs_mode = trained_obs_mode(policy_dirs[0]) or "state"
+    what = HANDOVER_POINTS.get(task_id, (after, f"after {after} changes of the hidden flags"))[1]
+    click.echo(f"{task_id}: handing over at {what}; {episodes} fresh expert demonstrations")
+    with tempfile.TemporaryDirectory() as tmp:
+        demos = fresh_demos(task_id, episodes, tmp, obs_mode=obs_mode)
+    report = {}
+    for policy_dir in policy_dirs:
+        outcomes = run(load(policy_dir, device="cpu"), task_id, demos, after=after,
+                       budget=budget, obs_mode=obs_mode)
+        n = sum(v for k, v in outcomes.items() if k != "no handover point")
+        cells = ", ".join(f"{k} {v}" for k, v in outcomes.most_common())
+        click.echo(f"{policy_dir}: {n} handovers: {cells}; success "
+                   f"{100 * outcomes['success'] / max(n, 1):.0f}%")
+        report[policy_dir] = dict(outcomes)
+    if out:
+        write_json({"task": task_id, "after": after, "budget": budget, "outcomes": report}, out)
+        click.echo(f"wrote {out}")
+
+
+def _folder(path: str):
+    from camp.base import saved_folder
+
+    return saved_folder(path)

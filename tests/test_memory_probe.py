@@ -1,0 +1,234 @@
+"""What the memory holds: the probes and the handover (camp.evaluation.memory_probe, camp-cli
+probe / handover), on the real simulator and a tiny policy, and the Multi-Goals depth script.
+
+The findings of these tools are quoted in the results, so what they read must be the truth: the
+hidden flags they probe for are the env's own, a probe finds what a feature holds and nothing
+it does not, the handover happens at the task's decision point with the expert's history in the
+policy's memory.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from camp import CAMP, DiffusionPolicy, envs
+from camp.data import load_dataset
+from camp.evaluation import memory_probe as mp
+from camp.evaluation.demos import collect_demonstrations
+from cli.main import cli
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = "MemoryT/MultiGoals-v0"
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def demos_and_model(tmp_path_factory):
+    torch.set_num_threads(1)
+    tmp = tmp_path_factory.mktemp("diag")
+    demos = tmp / "mg.h5"
+    collect_demonstrations(TASK, 4, 0, demos, obs_mode="keypoints", progress=False)
+    model = CAMP(preset="smoke", seed=0, verbose=False).fit(str(demos)).save(tmp / "camp")
+    return demos, model
+
+
+# --- what is hidden -----------------------------------------------------------------------------
+def test_memory_targets_are_the_envs_own_flags(demos_and_model):
+    demos, _ = demos_and_model
+    ds = load_dataset(demos, load_env_states=True)
+    ep = ds[0]
+    targets = mp.memory_targets(TASK, [ep.env_states])
+    done = targets["done"]
+    assert done.shape == (len(ep.env_states), 3)
+    # replaying the demo, the flags are what the env says it has done, step by step
+    env = envs.make_env(TASK, obs_mode="keypoints")
+    env.reset(seed=ep.seed)
+    seen = [env.unwrapped.privileged_info()["done"].astype(float)]
+    for a in ep.actions:
+        env.step(a)
+        seen.append(env.unwrapped.privileged_info()["done"].astype(float))
+    env.close()
+    np.testing.assert_array_equal(done, np.array(seen))
+    assert done[-1].sum() == 3 and done[0].sum() == 0
+    # the columns of env_states by hand give the same (Multi-Goals: 10 physical, then done)
+    by_hand = mp.memory_targets(TASK, [ep.env_states], hidden="10:13")
+    np.testing.assert_array_equal(next(iter(by_hand.values())), done)
+
+
+def test_find_track_and_swap_name_their_memory():
+    env = envs.make_env("MemoryT/FindTrack-v0")
+    env.reset(seed=3)
+    u = env.unwrapped
+    u._tried[:] = [False, True, False]
+    got = u.memory_targets(u.get_state()[None])
+    assert list(got) == ["tried"] and got["tried"].tolist() == [[0.0, 1.0, 0.0]]
+    env.close()
+    env = envs.make_env("MemoryT/SwapDirect-v0")
+    env.reset(seed=3)
+    got = env.unwrapped.memory_targets(env.unwrapped.get_state()[None])
+    np.testing.assert_allclose(got["start_cogs"].reshape(2, 2), env.unwrapped._start_cogs)
+    env.close()
+
+
+def test_a_task_without_memory_and_bad_columns_say_what_to_do():
+    states = [np.zeros((3, 12))]
+    with pytest.raises(ValueError, match="needs no memory"):
+        mp.memory_targets("MemoryT/PushT-v0", states)
+    with pytest.raises(ValueError, match="START:STOP"):
+        mp.memory_targets(TASK, states, hidden="10-13")
+    with pytest.raises(ValueError, match="no env_states"):
+        mp.memory_targets(TASK, [None])
+
+
+# --- probes -------------------------------------------------------------------------------------
+def test_decision_windows_and_code_lookup():
+    # one episode whose first flag turns on at t=2 and second at t=4; another with none
+    y = np.array([[0, 0]] * 2 + [[1, 0]] * 2 + [[1, 1]] * 2 + [[0, 0]] * 3, float)
+    ep_id = np.array([0] * 6 + [1] * 3)
+    assert mp.decision_windows(y, ep_id).tolist() == [False, False] + [True] * 4 + [False] * 3
+    # code 0 always means flags (1, 0); code 1 is never seen in training: base rate (0.75, 0)
+    codes = np.array([0, 0, 2, 2, 0, 1])
+    y = np.array([[1, 0], [1, 0], [0, 0], [0, 0], [1, 0], [1, 1]], float)
+    train = np.array([True, True, True, True, False, False])
+    assert (mp.code_lookup(codes, y, train) > 0.5).tolist() == [[True, False], [False, False]]
+
+
+def test_a_probe_finds_what_a_feature_holds_and_not_what_it_lacks():
+    rng = np.random.default_rng(0)
+    flags = rng.integers(0, 2, size=(400, 2)).astype(float)
+    train = np.arange(400) % 2 == 0
+    mixed = np.concatenate([flags @ rng.normal(size=(2, 6)), rng.normal(size=(400, 4))], 1)
+    per, all_right, _ = mp._score(mp.linear_probe(mixed, flags, train), flags[~train], "flags",
+                                  None)
+    assert min(per) == 1.0 and all_right == 1.0
+    noise = rng.normal(size=(400, 10))
+    per, _, _ = mp._score(mp.linear_probe(noise, flags, train), flags[~train], "flags", None)
+    assert max(per) < 0.65  # chance is 0.5
+    values = rng.normal(size=(400, 1))
+    r2, _, _ = mp._score(mp.linear_probe(np.c_[values, noise], values, train), values[~train],
+                         "values", None)
+    assert r2[0] > 0.999
+
+
+def test_probe_memory_reports_the_trained_memory(demos_and_model):
+    demos, model = demos_and_model
+    ds = load_dataset(demos, load_env_states=True)
+    est = CAMP.load(model)
+    targets = mp.memory_targets(TASK, [ep.env_states for ep in ds],
+                                lengths=[len(ep.actions) for ep in ds])
+    report = mp.probe_memory(est, list(ds), targets, model_name="m")
+    n = sum(len(ep.actions) for ep in ds)
+    # env_states hold T + 1 rows, the memory T: the probe pairs a step with the state before it
+    assert report.steps == n and report.episodes == 4
+    feats = {r.features for r in report.rows}
+    assert feats == {"lstm h_t", "code m_t", "observation", "code m_t + observation",
+                     "code index (lookup)"}
+    for r in report.rows:
+        assert r.kind == "flags" and len(r.per_dim) == 3
+        assert all(0.0 <= v <= 1.0 for v in r.per_dim)
+    assert np.isfinite(report.rec_loss) and report.rec_loss > 0
+    assert report.num_codes == est.config_["codebook_size"]
+    assert 1.0 <= report.perplexity <= report.codes_used <= report.num_codes
+    # L_rec as the training measured it on the same demos (its last value, and at the end of
+    # the warm-up, read from the run's history)
+    summary = est.history_["summary"]
+    assert report.rec_loss == pytest.approx(summary["rec_loss_after_training"], rel=1e-3)
+    assert report.rec_loss_before_finetune == summary["rec_loss_before_finetune"]
+    json.dumps(report.to_dict())
+
+
+def test_a_memoryless_model_has_nothing_to_probe(demos_and_model, tmp_path):
+    demos, _ = demos_and_model
+    dp = DiffusionPolicy(preset="smoke", seed=0, verbose=False).fit(str(demos))
+    with pytest.raises(ValueError, match="no memory to probe"):
+        mp.trace_memory(dp, list(load_dataset(demos)))
+
+
+# --- handover -----------------------------------------------------------------------------------
+def test_handover_point_and_teacher_forced_state(demos_and_model):
+    demos, model = demos_and_model
+    est = CAMP.load(model)
+    env = envs.make_env(TASK, obs_mode="keypoints")
+    ep = load_dataset(demos)[0]
+    t_done = mp.handover_step(env, ep, 2)
+    assert t_done is not None and t_done < len(ep.actions)
+    env.reset(seed=ep.seed)
+    for a in ep.actions[:t_done]:
+        env.step(a)
+    assert int(env.unwrapped.privileged_info()["done"].sum()) == 2  # the second region just done
+    env.reset(seed=ep.seed)
+    for a in ep.actions[:t_done - 1]:
+        env.step(a)
+    assert int(env.unwrapped.privileged_info()["done"].sum()) == 1
+    assert mp.handover_step(env, ep, 3) is None  # the third is done at the last step: no choice
+    env.close()
+    # the state holds the expert's prefix in memory and plans afresh
+    state = mp.teacher_forced_state(est, ep, t_done, seed=ep.seed)
+    assert state["t"][0] == t_done and state["queue_len"][0] == 0
+    assert state["noise_key"][0] == ep.seed
+    assert np.abs(state["h"]).sum() > 0
+
+
+def test_handover_outcomes_count_every_demo(demos_and_model):
+    demos, model = demos_and_model
+    eps = list(load_dataset(demos))
+    out = mp.handover(CAMP.load(model), TASK, eps, budget=15)
+    assert sum(out.values()) == len(eps)
+    assert set(out) <= {"success", "time-out", "repeated_goal", "no handover point", "truncated"}
+    with pytest.raises(ValueError, match="--after"):
+        mp.handover(CAMP.load(model), "MemoryT/SwapDirect-v0", eps)
+
+
+# --- the command line ---------------------------------------------------------------------------
+def test_cli_probe_and_handover(demos_and_model, tmp_path):
+    demos, model = demos_and_model
+    out = tmp_path / "probe.json"
+    res = CliRunner().invoke(cli, ["probe", "--policy", str(model), "--demos", str(demos),
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "done (flags" in res.output and "codebook: perplexity" in res.output
+    assert "lstm h_t" in res.output and json.loads(out.read_text())["episodes"] == 4
+    res = CliRunner().invoke(cli, ["handover", "--policy", str(model), "--episodes", "2",
+                                   "--budget", "10"])
+    assert res.exit_code == 0, res.output
+    assert "the second region just done" in res.output and "2 handovers" in res.output
+    res = CliRunner().invoke(cli, ["probe", "--policy", str(model), "--demos", str(demos),
+                                   "--task", "MemoryT/PushT-v0"])
+    assert res.exit_code != 0 and "needs no memory" in res.output
+
+
+# --- the Multi-Goals depth script ---------------------------------------------------------------
+def test_demo_depths_are_inside_the_regions(demos_and_model):
+    """The settling expert leaves every region it finished well inside the 30 px line."""
+    demos, _ = demos_and_model
+    depth = _script("multigoals_depth")
+    d = depth.demo_depths(str(demos), 4)
+    assert len(d) == 8  # two regions left behind per episode
+    assert np.all(d < depth.DONE_RADIUS) and np.median(d) < 15
+
+
+def test_depth_script_runs_end_to_end(demos_and_model):
+    demos, model = demos_and_model
+    args = ["--demos", str(demos), "--demo-episodes", "2", "--model", str(model), "--episodes",
+            "1", "--max-steps", "30"]
+    out = subprocess.run([sys.executable, str(ROOT / "scripts" / "multigoals_depth.py"), *args],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "policy (1 episodes)" in out.stdout, out.stdout
