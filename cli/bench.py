@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from cli import RESUME_HINT
@@ -9,15 +11,19 @@ from cli import RESUME_HINT
 
 @click.command()
 @click.option("--suite", default="memory-t", show_default=True,
-              help="Benchmark suite: memory-t (Memory-T-Bench) or memory-manip (Memory-Manip-Bench).")
+              help="Benchmark suite: memory-t (Memory-T-Bench), memory-manip (Memory-Manip-Bench), "
+                   "or the paper's analyses on Multi-Goals: ablations (Table 3: every switch, "
+                   "2 seeds) and data-scaling (CAMP and DP at 80, 160, 240, 320 demos, 2 seeds).")
 @click.option("--preset", default="cpu", show_default=True, help="smoke, cpu or paper.")
 @click.option("--out", type=click.Path(file_okay=False), required=True, help="Run folder.")
 @click.option("--task", "tasks", multiple=True, help="Only these tasks (repeatable).")
 @click.option("--method", "methods", multiple=True,
               help="Methods (repeatable): camp, dp, dp-history, ptp, act, camp-raw, camp-dft, "
-                   "camp-novq, camp-joint, camp-freeze, camp-finetune. Default: camp and dp.")
-@click.option("--demos", "n_demos", type=click.IntRange(min=1), default=None,
-              help="Demonstrations per task (default: the preset's).")
+                   "camp-novq, camp-joint, camp-freeze, camp-finetune. Default: the suite's "
+                   "(camp and dp for the benchmarks).")
+@click.option("--demos", "n_demos", type=click.IntRange(min=1), multiple=True,
+              help="Demonstrations per task (default: the preset's); repeat it for a "
+                   "data-scaling run over several counts.")
 @click.option("--train-seed", "train_seeds", type=int, multiple=True,
               help="Training seeds (repeatable; default: the preset's).")
 @click.option("--episodes", "eval_episodes", type=click.IntRange(min=1), default=None,
@@ -46,7 +52,7 @@ from cli import RESUME_HINT
                    "machine sharing --out; then `--table-only` writes the table from what "
                    "they wrote.")
 @click.option("--quiet", is_flag=True)
-def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: int | None,
+def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: tuple,
           train_seeds: tuple, eval_episodes: int | None, workers: int | None,
           obs_mode: str | None, overrides: tuple, action_noise: float, n_videos: int,
           table_only: bool, jobs: int, shard: str | None, quiet: bool) -> None:
@@ -68,7 +74,9 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
                                "pass one of them")
 
     cfg = BenchConfig(suite=suite, preset=preset, out=out, tasks=list(tasks),
-                      methods=list(methods) or ["camp", "dp"], n_demos=n_demos,
+                      methods=list(methods) or None,
+                      n_demos=n_demos[0] if len(n_demos) == 1 else None,
+                      demo_counts=list(n_demos) if len(n_demos) > 1 else None,
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
                       overrides=_parse_overrides(overrides), action_noise=action_noise,
@@ -82,4 +90,4 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
     except (ValueError, RuntimeError) as e:
         raise click.ClickException(str(e)) from e
     if part is None:
-        click.echo((click.open_file(f"{out}/summary.md").read()))
+        click.echo(Path(out, "summary.md").read_text())

@@ -178,3 +178,67 @@ def test_jobs_runs_local_workers_and_writes_the_table(tmp_path):
     with pytest.raises(ValueError, match="worker index"):
         run_bench(BenchConfig(suite="memory-t", preset="smoke", out=tmp_path, shard=(2, 2)),
                   progress=False)
+
+
+# --- the paper's analyses as suites ----------------------------------------------------------------
+def test_analysis_suites_plan_the_papers_grids(tmp_path):
+    from camp.evaluation.bench import ABLATION_METHODS, plan
+
+    grid = plan(BenchConfig(suite="ablations", preset="cpu", out=tmp_path))
+    assert {g[1] for g in grid} == {"MemoryT/MultiGoals-v0"} and {g[0] for g in grid} == {320}
+    assert [g[2] for g in grid[::2]] == ABLATION_METHODS and {g[3] for g in grid} == {0, 1}
+    assert set(ABLATION_METHODS) == {"camp", "dp", "camp-raw", "camp-dft", "camp-novq",
+                                     "camp-joint", "camp-freeze", "camp-finetune"}
+    grid = plan(BenchConfig(suite="data-scaling", preset="cpu", out=tmp_path))
+    assert sorted({g[0] for g in grid}) == [80, 160, 240, 320] and len(grid) == 4 * 2 * 2
+    # the command's options win over the suite's
+    grid = plan(BenchConfig(suite="data-scaling", preset="cpu", out=tmp_path, methods=["dp"],
+                            demo_counts=[5, 9], train_seeds=[3]))
+    assert grid == [(5, "MemoryT/MultiGoals-v0", "dp", 3), (9, "MemoryT/MultiGoals-v0", "dp", 3)]
+    # the memory-t bench keeps camp and dp on every task
+    assert {g[2] for g in plan(BenchConfig(suite="memory-t", preset="cpu", out=tmp_path))} == \
+        {"camp", "dp"}
+
+
+def _fake_eval(path, n_success, n_episodes, failures):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"success_rate": n_success / n_episodes, "n_success": n_success,
+                                "n_episodes": n_episodes, "failures": failures,
+                                "progress": {"goals_done_final": 2.5}}))
+
+
+def test_ablation_table_rows_per_switch_with_failure_kinds(tmp_path):
+    from camp.evaluation.bench import summarize
+
+    for seed, (k, fails) in enumerate([(40, {"repeated_goal": 3}), (30, {})]):
+        _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__camp-novq__320__s{seed}.json",
+                   k, 50, fails)
+    cfg = BenchConfig(suite="ablations", preset="cpu", out=tmp_path)
+    summarize(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp", "camp-novq"], [0, 1], 320, cfg)
+    table = (tmp_path / "summary.md").read_text()
+    # pooled 70 of 100; 3 memory failures and 27 episodes that ran out of steps
+    assert ("| camp-novq | 70 [60, 78] | 60 | s0 80, s1 60 | time-out 27, repeated_goal 3 of 100 "
+            "| goals 2.5/3 |") in table
+    assert "| camp | - | 94 | - | - | - |" in table
+
+
+def test_data_scaling_run_writes_the_curve_and_resumes(tmp_path, capsys):
+    cfg = BenchConfig(suite="data-scaling", preset="smoke", out=tmp_path, methods=["dp"],
+                      demo_counts=[2, 3], train_seeds=[0], eval_episodes=1, n_videos=0,
+                      workers=1)
+    summary = run_bench(cfg, progress=False)
+    pts = summary["scaling"]["MemoryT/MultiGoals-v0"]["dp"]
+    assert [p["n_demos"] for p in pts] == [2, 3]
+    for p in pts:
+        ev = json.loads((tmp_path / "evals" / f"MemoryT_MultiGoals-v0__dp__{p['n_demos']}__s0.json")
+                        .read_text())
+        assert p["success_rate"] == ev["n_success"] / ev["n_episodes"]
+    assert summary["paper"]["camp"] == {"80": 42.0, "320": 94.0}
+    assert "--demos 2 --demos 3" in summary["command"]
+    assert (tmp_path / "data_scaling.png").stat().st_size > 0
+    table = (tmp_path / "summary.md").read_text()
+    assert "| 2 | " in table and "| 3 | " in table and "(1 seeds)" in table
+    capsys.readouterr()
+    run_bench(cfg, progress=False)
+    log = capsys.readouterr().out
+    assert log.count("evaluation exists") == 2 and "training" not in log

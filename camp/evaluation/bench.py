@@ -38,7 +38,27 @@ SUITES: dict[str, list[str]] = {
     "memory-manip": ["MemoryManip/FindSoda-v1", "MemoryManip/OpenDoor-v1", "MemoryManip/BlockSwap-v1",
                      "MemoryManip/UncoverBlocks-v1", "MemoryManip/ButtonLightbulb-v1",
                      "MemoryManip/ProbeInsert-v1", "MemoryManip/StackLego-v1"],
+    # the paper's analyses, on Multi-Goals (its Table 3 and its data-scaling figure)
+    "ablations": ["MemoryT/MultiGoals-v0"],
+    "data-scaling": ["MemoryT/MultiGoals-v0"],
 }
+
+#: The paper's Table 3 rows, in its order: full CAMP, then each switch, then DP.
+ABLATION_METHODS = ["camp", "camp-freeze", "camp-raw", "camp-joint", "camp-dft", "camp-novq",
+                    "camp-finetune", "dp"]
+
+#: What an analysis suite runs where a bench would run the preset's: its methods, its training
+#: seeds and (data scaling) its demonstration counts. The command's options still win.
+SUITE_DEFAULTS: dict[str, dict[str, list]] = {
+    "ablations": {"methods": ABLATION_METHODS, "train_seeds": [0, 1]},
+    "data-scaling": {"methods": ["camp", "dp"], "train_seeds": [0, 1],
+                     "demo_counts": [80, 160, 240, 320]},
+}
+
+#: The paper's data-scaling figure, as its text gives it (Multi-Goals, success %): CAMP at 80
+#: and 320 demonstrations; DP "fluctuating between 26% and 56%" over the same range.
+PAPER_SCALING: dict[str, dict[int, float]] = {"camp": {80: 42.0, 320: 94.0}}
+PAPER_DP_SCALING_RANGE = (26.0, 56.0)
 
 #: A suite's default observation mode where the preset's does not apply: the presets' ``keypoints``
 #: is Memory-T-Bench's T corners; Memory-Manip-Bench's low-dimensional mode is ``state``
@@ -102,8 +122,11 @@ class BenchConfig:
     preset: str
     out: Path
     tasks: list[str] = field(default_factory=list)
-    methods: list[str] = field(default_factory=lambda: ["camp", "dp"])
+    # None: the suite's (SUITE_DEFAULTS), else camp and dp
+    methods: list[str] | None = None
     n_demos: int | None = None
+    # several demonstration counts (a data-scaling run); None: n_demos, else the suite's or preset's
+    demo_counts: list[int] | None = None
     train_seeds: list[int] | None = None
     eval_episodes: int | None = None
     obs_mode: str | None = None
@@ -141,6 +164,34 @@ def _log(msg: str) -> None:
     print(f"[bench {time.strftime('%H:%M:%S')}] {msg}", flush=True)
 
 
+def _methods(cfg: BenchConfig) -> list[str]:
+    return list(cfg.methods or SUITE_DEFAULTS.get(cfg.suite, {}).get("methods", ["camp", "dp"]))
+
+
+def _seeds(cfg: BenchConfig) -> list[int]:
+    if cfg.train_seeds is not None:
+        return list(cfg.train_seeds)
+    return list(SUITE_DEFAULTS.get(cfg.suite, {}).get("train_seeds",
+                                                       BENCH_PRESETS[cfg.preset].train_seeds))
+
+
+def _demo_counts(cfg: BenchConfig) -> list[int]:
+    if cfg.demo_counts:
+        return list(cfg.demo_counts)
+    if cfg.n_demos:
+        return [cfg.n_demos]
+    return list(SUITE_DEFAULTS.get(cfg.suite, {}).get("demo_counts",
+                                                       [BENCH_PRESETS[cfg.preset].n_demos]))
+
+
+def plan(cfg: BenchConfig) -> list[tuple[int, str, str, int]]:
+    """The run's grid of jobs, ``(n_demos, task, method, training seed)``, in the order they run
+    (``shard=(i, n)`` takes the jobs ``j % n == i`` of it)."""
+    tasks = cfg.tasks or SUITES[cfg.suite]
+    return [(n, task, method, seed) for n in _demo_counts(cfg) for task in tasks
+            for method in _methods(cfg) for seed in _seeds(cfg)]
+
+
 def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     """Run (or resume) the whole pipeline; returns the summary that is also written as JSON."""
     from camp.evaluation.demos import collect_demonstrations
@@ -150,11 +201,10 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
         raise ValueError(f"unknown suite {cfg.suite!r}; choose from {sorted(SUITES)}")
     if cfg.preset not in BENCH_PRESETS:
         raise ValueError(f"unknown preset {cfg.preset!r}; choose from {sorted(BENCH_PRESETS)}")
-    check_methods(cfg.methods, cfg.overrides)
+    check_methods(_methods(cfg), cfg.overrides)
     p = BENCH_PRESETS[cfg.preset]
     tasks = cfg.tasks or SUITES[cfg.suite]
-    n_demos = cfg.n_demos or p.n_demos
-    seeds = cfg.train_seeds if cfg.train_seeds is not None else p.train_seeds
+    seeds = _seeds(cfg)
     episodes = cfg.eval_episodes or p.eval_episodes
     workers = cfg.workers or p.workers
     obs_mode = _obs_mode(cfg)
@@ -165,58 +215,61 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     if cfg.shard is not None and not 0 <= cfg.shard[0] < cfg.shard[1]:
         raise ValueError(f"shard {cfg.shard[0]}/{cfg.shard[1]}: the worker index must be in "
                          f"[0, {cfg.shard[1] - 1}]")
-    job = -1
-    for task in ([] if cfg.table_only else tasks):
+    grid = [] if cfg.table_only else plan(cfg)
+    mine = [g for j, g in enumerate(grid) if cfg.shard is None or j % cfg.shard[1] == cfg.shard[0]]
+    noise_tag = _noise_tag(cfg.action_noise)
+    demo_seeds: dict[tuple[int, str], list] = {}
+    for n_demos, task, method, seed in mine:
         tag = task.replace("/", "_")
-        noise_tag = _noise_tag(cfg.action_noise)
-        grid = [(method, seed) for method in cfg.methods for seed in seeds]
-        mine = [(m, s) for j, (m, s) in enumerate(grid, start=job + 1)
-                if cfg.shard is None or j % cfg.shard[1] == cfg.shard[0]]
-        job += len(grid)
-        if not mine:
-            continue
-        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
-        if json_path_for(demos).exists():
-            _log(f"{task}: demonstrations exist ({demos})")
-        else:
-            _log(f"{task}: collecting {n_demos} demonstrations")
-            _collect_whole(demos, lambda path: collect_demonstrations(
-                task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
-                action_noise=cfg.action_noise))
-        demo_seeds = [ep.seed for ep in load_dataset(demos)]
-        for method, seed in mine:
-            name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
-            model_dir = out / "models" / name
-            if (model_dir / "config.json").exists():
-                _log(f"{name}: trained model exists")
+        if (n_demos, task) not in demo_seeds:
+            demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
+            if json_path_for(demos).exists():
+                _log(f"{task}: demonstrations exist ({demos})")
             else:
-                _log(f"{name}: training ({cfg.preset})")
-                est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
-                                  **method_params(method, cfg.overrides))
-                est.fit(str(demos), run_dir=str(out / "runs" / name))
-                est.save(str(model_dir))
-            eval_path = out / "evals" / f"{name}.json"
-            if eval_path.exists():
-                _log(f"{name}: evaluation exists")
-                continue
-            _log(f"{name}: evaluating on {episodes} episodes")
-            res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
-                                  obs_mode=obs_mode, exclude_seeds=demo_seeds,
-                                  workers=workers, progress=progress,
-                                  video_dir=out / "videos" / name if cfg.n_videos else None,
-                                  n_videos=cfg.n_videos)
-            res.config["n_demos"] = n_demos
-            res.config["action_noise"] = cfg.action_noise
-            res.save(eval_path)
-            _log(f"{name}: success {100 * res.success_rate:.0f}%")
+                _log(f"{task}: collecting {n_demos} demonstrations")
+                _collect_whole(demos, lambda path: collect_demonstrations(
+                    task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
+                    action_noise=cfg.action_noise))
+            demo_seeds[(n_demos, task)] = [ep.seed for ep in load_dataset(demos)]
+        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
+        name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
+        model_dir = out / "models" / name
+        if (model_dir / "config.json").exists():
+            _log(f"{name}: trained model exists")
+        else:
+            _log(f"{name}: training ({cfg.preset})")
+            est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
+                              **method_params(method, cfg.overrides))
+            est.fit(str(demos), run_dir=str(out / "runs" / name))
+            est.save(str(model_dir))
+        eval_path = out / "evals" / f"{name}.json"
+        if eval_path.exists():
+            _log(f"{name}: evaluation exists")
+            continue
+        _log(f"{name}: evaluating on {episodes} episodes")
+        res = evaluate_policy(str(model_dir), task, episodes=episodes, seed=seed,
+                              obs_mode=obs_mode, exclude_seeds=demo_seeds[(n_demos, task)],
+                              workers=workers, progress=progress,
+                              video_dir=out / "videos" / name if cfg.n_videos else None,
+                              n_videos=cfg.n_videos)
+        res.config["n_demos"] = n_demos
+        res.config["action_noise"] = cfg.action_noise
+        res.save(eval_path)
+        _log(f"{name}: success {100 * res.success_rate:.0f}%")
     if cfg.shard is not None:  # the table is written once, from every worker's results
         _log(f"worker {cfg.shard[0]}/{cfg.shard[1]} done; the table: camp-cli bench "
              f"{' '.join(command_args(cfg))} --table-only")
         return {"tasks": {}}
-    summary = summarize(out, tasks, cfg.methods, seeds, n_demos, cfg)
-    if cfg.table_only and not any(summary["tasks"].values()):
+    counts = _demo_counts(cfg)
+    if len(counts) > 1:
+        summary = summarize_scaling(out, tasks, _methods(cfg), seeds, counts, cfg)
+        found = any(r for t in summary["scaling"].values() for r in t.values())
+    else:
+        summary = summarize(out, tasks, _methods(cfg), seeds, counts[0], cfg)
+        found = any(summary["tasks"].values())
+    if cfg.table_only and not found:
         raise ValueError(f"{out / 'evals'} holds no evaluation of this setting (methods "
-                         f"{cfg.methods}, {n_demos} demos, seeds {seeds}); run the same command "
+                         f"{_methods(cfg)}, {counts} demos, seeds {seeds}); run the same command "
                          "without --table-only to produce them")
     return summary
 
@@ -239,11 +292,10 @@ def command_args(cfg: BenchConfig) -> list[str]:
     args = ["--suite", cfg.suite, "--preset", cfg.preset, "--out", str(cfg.out)]
     for t in cfg.tasks:
         args += ["--task", t]
-    if cfg.methods != ["camp", "dp"]:
-        for m in cfg.methods:
-            args += ["--method", m]
-    if cfg.n_demos:
-        args += ["--demos", str(cfg.n_demos)]
+    for m in cfg.methods or []:
+        args += ["--method", m]
+    for n in cfg.demo_counts or ([cfg.n_demos] if cfg.n_demos else []):
+        args += ["--demos", str(n)]
     if cfg.train_seeds is not None:
         for s in cfg.train_seeds:
             args += ["--train-seed", str(s)]
@@ -305,7 +357,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         row = {}
         for method in methods:
             rates, n_succ, n_eps = [], 0, 0
-            done_seeds, progress = [], []
+            done_seeds, progress, failures = [], [], {}
             for seed in seeds:
                 path = out / "evals" / f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}.json"
                 if not path.exists():
@@ -316,13 +368,16 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                 n_eps += r["n_episodes"]
                 done_seeds.append(seed)
                 progress.append(r.get("progress", {}))
+                for kind, k in _failure_kinds(r).items():
+                    failures[kind] = failures.get(kind, 0) + k
             if not rates:
                 continue
             row[method] = {"success_rate": float(np.mean(rates)),
                            "ci95": list(wilson_interval(n_succ, n_eps)),
                            "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
                            "eval_episodes_per_seed": n_eps // len(rates),
-                           "progress": _pool_progress(progress),
+                           "progress": _pool_progress(progress), "failures": failures,
+                           "n_episodes": n_eps,
                            "paper": PAPER_RESULTS.get(task, {}).get(method)}
         summary["tasks"][task] = row
     if cfg is not None:
@@ -332,13 +387,138 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "summary.md").write_text(markdown_table(summary, methods))
+    table = markdown_table(summary, methods)
+    if cfg is not None and cfg.suite == "ablations":
+        table = ablation_table(summary, methods) + "\n" + table
+    (out / "summary.md").write_text(table)
     try:
         plot_summary(summary, methods, out / "summary.png")
         plot_training_curves(out, out / "training_curves.png")
     except Exception as e:  # a plot must never lose the numbers
         _log(f"plot failed: {e}")
     return summary
+
+
+def _failure_kinds(result: dict) -> dict[str, int]:
+    """How an evaluation's unsuccessful episodes ended: its failure kinds, and the rest as
+    ``time-out`` (an episode that ran out of steps records no failure)."""
+    kinds = dict(result.get("failures", {}))
+    rest = result["n_episodes"] - result["n_success"] - sum(kinds.values())
+    if rest > 0:
+        kinds["time-out"] = rest
+    return kinds
+
+
+def ablation_table(summary: dict, methods: list[str]) -> str:
+    """One row per method (the paper's Table 3 layout): ours with its interval beside the
+    paper's, the seeds, how the failures ended and how far the episodes got."""
+    lines = ["| method | ours | paper | per seed | failures | progress |",
+             "|---|---|---|---|---|---|"]
+    for task, row in summary["tasks"].items():
+        for m in methods:
+            r = row.get(m)
+            if r is None:
+                lines.append(f"| {m} | - | {_paper_cell(task, m)} | - | - | - |")
+                continue
+            lo, hi = r["ci95"]
+            per_seed = ", ".join(f"s{s} {100 * v:.0f}" for s, v in zip(r["train_seeds"],
+                                                                        r["per_seed"]))
+            fails = ", ".join(f"{k} {v}" for k, v in sorted(r.get("failures", {}).items(),
+                                                            key=lambda kv: -kv[1])) or "-"
+            lines.append(f"| {m} | {100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}] "
+                         f"| {_paper_cell(task, m)} | {per_seed} | {fails} of "
+                         f"{r.get('n_episodes', '?')} | {progress_cell(r.get('progress', {}))} |")
+    return "\n".join(lines) + "\n"
+
+
+def _paper_cell(task: str, method: str) -> str:
+    v = PAPER_RESULTS.get(task, {}).get(method)
+    return "-" if v is None else f"{v:.0f}"
+
+
+def summarize_scaling(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
+                      counts: list[int], cfg: BenchConfig | None = None) -> dict:
+    """A data-scaling run's summary: per task and method, success (pooled over seeds, Wilson
+    interval) at every demonstration count; ``summary.md`` and ``data_scaling.png``."""
+    scaling: dict[str, dict[str, list]] = {}
+    for n in counts:
+        one = summarize(out, tasks, methods, seeds, n, None)
+        for task, row in one["tasks"].items():
+            for m, r in row.items():
+                scaling.setdefault(task, {}).setdefault(m, []).append(
+                    {"n_demos": n, **{k: r[k] for k in ("success_rate", "ci95", "per_seed",
+                                                         "train_seeds", "failures",
+                                                         "n_episodes", "progress")}})
+    summary = {"scaling": scaling, "demo_counts": counts,
+               "paper": {"camp": {str(k): v for k, v in PAPER_SCALING["camp"].items()},
+                         "dp_range": list(PAPER_DP_SCALING_RANGE)}}
+    if cfg is not None:
+        summary["command"] = f"camp-cli bench {' '.join(command_args(cfg))}"
+        summary["overrides"] = dict(cfg.overrides)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    (out / "summary.md").write_text(scaling_table(summary, methods))
+    try:
+        plot_scaling(summary, methods, out / "data_scaling.png")
+    except Exception as e:  # a plot must never lose the numbers
+        _log(f"plot failed: {e}")
+    return summary
+
+
+def scaling_table(summary: dict, methods: list[str]) -> str:
+    """Rows: demonstration counts; columns: each method's success [interval] (seeds)."""
+    lines = []
+    for task, per_method in summary["scaling"].items():
+        lines += [f"{task}", "", "| demos | " + " | ".join(methods) + " | paper CAMP |",
+                  "|---|" + "---|" * (len(methods) + 1)]
+        for n in summary["demo_counts"]:
+            cells = []
+            for m in methods:
+                pt = next((p for p in per_method.get(m, []) if p["n_demos"] == n), None)
+                if pt is None:
+                    cells.append("-")
+                    continue
+                lo, hi = pt["ci95"]
+                cells.append(f"{100 * pt['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}] "
+                             f"({len(pt['train_seeds'])} seeds)")
+            paper = PAPER_SCALING["camp"].get(n)
+            lines.append(f"| {n} | " + " | ".join(cells) + f" | {'-' if paper is None else f'{paper:.0f}'} |")
+        lo, hi = PAPER_DP_SCALING_RANGE
+        lines += ["", f"(paper: DP between {lo:.0f} and {hi:.0f}% over 80-320 demos)", ""]
+    return "\n".join(lines)
+
+
+def plot_scaling(summary: dict, methods: list[str], path: Path) -> Path:
+    """Success against demonstrations per method (intervals as bands), the paper's points."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(summary["scaling"])
+    fig, axes = plt.subplots(1, max(len(tasks), 1), figsize=(4.6 * max(len(tasks), 1), 3.4),
+                             squeeze=False)
+    for ax, task in zip(axes[0], tasks):
+        for m in methods:
+            pts = summary["scaling"][task].get(m, [])
+            if not pts:
+                continue
+            x = [p["n_demos"] for p in pts]
+            y = [100 * p["success_rate"] for p in pts]
+            ax.plot(x, y, marker="o", label=f"{m} (ours)")
+            ax.fill_between(x, [100 * p["ci95"][0] for p in pts],
+                            [100 * p["ci95"][1] for p in pts], alpha=0.2)
+        px = sorted(PAPER_SCALING["camp"])
+        ax.plot(px, [PAPER_SCALING["camp"][k] for k in px], "k*", ms=10, label="paper CAMP")
+        ax.axhspan(*PAPER_DP_SCALING_RANGE, color="grey", alpha=0.12, label="paper DP range")
+        ax.set_xlabel("demonstrations")
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(0, 100)
+        ax.set_title(_short_name(task), fontsize=10)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
 
 
 def _pool_progress(per_seed: list[dict]) -> dict[str, float]:
