@@ -19,11 +19,11 @@ CASES = [
 ]
 
 
-def _episode(task_id, seed, record=None):
+def _episode(task_id, seed, record=None, expert_seed=None):
     env = pusht_tasks.make_env(task_id)
     expert = pusht_tasks.make_expert(env)
     obs, info = env.reset(seed=seed)
-    expert.reset()
+    expert.reset(seed=expert_seed)
     while True:
         obs, _, term, trunc, info = env.step(expert.act(obs, info))
         if record is not None:
@@ -227,3 +227,22 @@ def test_chunk_disagreement_is_zero_for_identical_episodes_and_large_for_opposit
     assert chunk_disagreement(obs, acts, samples=50)["chunk_disagreement"] < 1e-9
     acts[1] = 500.0 - acts[0]
     assert chunk_disagreement(obs, acts, samples=50)["chunk_disagreement"] > 50.0
+
+
+@pytest.mark.parametrize("seed", [1021, 1043])
+def test_find_track_expert_does_not_freeze_behind_its_contact(seed):
+    """On these seeds the controller's best move was once "walk to the contact's stand-off
+    point" while it stood there: it held still for the rest of the episode (a time-out, two of
+    the five misses of the 100-seed quality run). Standing behind the contact, it pushes."""
+    held, longest = 0, 0
+
+    def record(u, expert):
+        nonlocal held, longest
+        last = expert.controller.last
+        still = last is None or math.dist(last.target, u.sim.agent.position) < 0.5
+        held = held + 1 if still else 0
+        longest = max(longest, held)
+
+    # seeded as benchmarks/expert_quality.py seeds it (the track order is the expert's choice)
+    info = _episode("MemoryT/FindTrack-v0", seed, record, expert_seed=seed)[2]
+    assert info["is_success"] and longest < 20, longest

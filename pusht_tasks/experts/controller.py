@@ -45,6 +45,7 @@ RECOVERY_CLEARANCE = 30.0  # ... and, with the T this close to a wall, works it 
 RECOVERY_WEIGHT = 10.0  # cost per px of missing clearance while doing so
 SHORTLIST = 12         # contacts rolled out per step (the impulse model picks them)
 SWITCH_RATIO = 1.35     # another contact must score this many times better to take over
+ARRIVED = 1.0           # px from its stand-off point at which a walk to a contact has ended
 
 Pose = tuple  # (x, y, angle) of a block's body origin
 CostFn = Callable[[Sequence[Pose]], float]
@@ -533,6 +534,10 @@ class PushController:
                 best = cur
         score, contact, path, pushing = best
         self.current = contact
+        if not pushing and math.dist(agent, path[-1]) < ARRIVED:
+            # the walk is over (the pusher stands behind the contact): push. Walking on would
+            # send the pusher where it is, and the same scene would decide the same again.
+            pushing = True
         if pushing:
             target = push_target(pose, contact, speed)
         else:
