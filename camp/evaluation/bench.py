@@ -587,7 +587,7 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
         cis = [summary["tasks"][t].get(m, {}).get("ci95", [np.nan, np.nan]) for t in tasks]
         err = np.array([[r - 100 * c[0], 100 * c[1] - r] for r, c in zip(rates, cis)]).T
         pos = x + (i - (len(methods) - 1) / 2) * width
-        ax.bar(pos, rates, width, yerr=err, capsize=3, label=f"{m} (ours)")
+        ax.bar(pos, rates, width, yerr=list(map(list, err)), capsize=3, label=f"{m} (ours)")
         paper = [PAPER_RESULTS.get(t, {}).get(m, np.nan) for t in tasks]
         ax.scatter(pos, paper, marker="_", s=300, color="k", zorder=3,
                    label="paper" if i == 0 else None)
