@@ -111,7 +111,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--bug", action="append", choices=sorted(BUGS))
     p.add_argument("--work", type=Path, default=Path("/tmp/camp-planted"))
     args = p.parse_args(argv)
-    results_path = args.work / "results.json"
+    # the results live beside the report, so that a run of one bug keeps the others' rows
+    results_path = REPORT.with_suffix(".json")
     args.work.mkdir(parents=True, exist_ok=True)
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     for name in args.bug or list(BUGS):
