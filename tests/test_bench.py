@@ -213,13 +213,19 @@ def test_ablation_table_rows_per_switch_with_failure_kinds(tmp_path):
     for seed, (k, fails) in enumerate([(40, {"repeated_goal": 3}), (30, {})]):
         _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__camp-novq__320__s{seed}.json",
                    k, 50, fails)
+    # the reconstruction loss the trainings recorded, before and after finetuning
+    for seed, (before, after) in enumerate([(0.3, 1.5), (0.5, 1.3)]):
+        folder = tmp_path / "models" / f"MemoryT_MultiGoals-v0__camp-novq__320__s{seed}"
+        folder.mkdir(parents=True)
+        (folder / "history.json").write_text(json.dumps(
+            {"summary": {"rec_loss_before_finetune": before, "rec_loss_after_training": after}}))
     cfg = BenchConfig(suite="ablations", preset="cpu", out=tmp_path)
     summarize(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp", "camp-novq"], [0, 1], 320, cfg)
     table = (tmp_path / "summary.md").read_text()
     # pooled 70 of 100; 3 memory failures and 27 episodes that ran out of steps
     assert ("| camp-novq | 70 [60, 78] | 60 | s0 80, s1 60 | time-out 27, repeated_goal 3 of 100 "
-            "| goals 2.5/3 |") in table
-    assert "| camp | - | 94 | - | - | - |" in table
+            "| goals 2.5/3 | 0.40 -> 1.40 |") in table
+    assert "| camp | - | 94 | - | - | - | - |" in table
 
 
 def test_data_scaling_run_writes_the_curve_and_resumes(tmp_path, capsys):

@@ -357,7 +357,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         row = {}
         for method in methods:
             rates, n_succ, n_eps = [], 0, 0
-            done_seeds, progress, failures = [], [], {}
+            done_seeds, progress, failures, rec_losses = [], [], {}, []
             for seed in seeds:
                 path = out / "evals" / f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}.json"
                 if not path.exists():
@@ -370,6 +370,9 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                 progress.append(r.get("progress", {}))
                 for kind, k in _failure_kinds(r).items():
                     failures[kind] = failures.get(kind, 0) + k
+                rec = _rec_losses(out / "models" / path.stem)
+                if rec:
+                    rec_losses.append(rec)
             if not rates:
                 continue
             row[method] = {"success_rate": float(np.mean(rates)),
@@ -377,7 +380,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                            "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
                            "eval_episodes_per_seed": n_eps // len(rates),
                            "progress": _pool_progress(progress), "failures": failures,
-                           "n_episodes": n_eps,
+                           "n_episodes": n_eps, "rec_loss": _pool_progress(rec_losses),
                            "paper": PAPER_RESULTS.get(task, {}).get(method)}
         summary["tasks"][task] = row
     if cfg is not None:
@@ -399,6 +402,18 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
     return summary
 
 
+def _rec_losses(model_dir: Path) -> dict[str, float]:
+    """A CAMP model's reconstruction loss on its demos at the end of the memory's warm-up and
+    after training, as its training recorded them (``history.json``; empty for other methods)."""
+    try:
+        summary = json.loads((model_dir / "history.json").read_text()).get("summary", {})
+    except (OSError, ValueError):
+        return {}
+    before = summary.get("rec_loss_before_finetune", summary.get("pretrain_final_loss_rec"))
+    out = {"before": before, "after": summary.get("rec_loss_after_training")}
+    return {k: float(v) for k, v in out.items() if v is not None}
+
+
 def _failure_kinds(result: dict) -> dict[str, int]:
     """How an evaluation's unsuccessful episodes ended: its failure kinds, and the rest as
     ``time-out`` (an episode that ran out of steps records no failure)."""
@@ -412,13 +427,13 @@ def _failure_kinds(result: dict) -> dict[str, int]:
 def ablation_table(summary: dict, methods: list[str]) -> str:
     """One row per method (the paper's Table 3 layout): ours with its interval beside the
     paper's, the seeds, how the failures ended and how far the episodes got."""
-    lines = ["| method | ours | paper | per seed | failures | progress |",
-             "|---|---|---|---|---|---|"]
+    lines = ["| method | ours | paper | per seed | failures | progress | L_rec before -> after |",
+             "|---|---|---|---|---|---|---|"]
     for task, row in summary["tasks"].items():
         for m in methods:
             r = row.get(m)
             if r is None:
-                lines.append(f"| {m} | - | {_paper_cell(task, m)} | - | - | - |")
+                lines.append(f"| {m} | - | {_paper_cell(task, m)} | - | - | - | - |")
                 continue
             lo, hi = r["ci95"]
             per_seed = ", ".join(f"s{s} {100 * v:.0f}" for s, v in zip(r["train_seeds"],
@@ -427,8 +442,15 @@ def ablation_table(summary: dict, methods: list[str]) -> str:
                                                             key=lambda kv: -kv[1])) or "-"
             lines.append(f"| {m} | {100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}] "
                          f"| {_paper_cell(task, m)} | {per_seed} | {fails} of "
-                         f"{r.get('n_episodes', '?')} | {progress_cell(r.get('progress', {}))} |")
+                         f"{r.get('n_episodes', '?')} | {progress_cell(r.get('progress', {}))} | "
+                         f"{_rec_cell(r.get('rec_loss', {}))} |")
     return "\n".join(lines) + "\n"
+
+
+def _rec_cell(rec: dict[str, float]) -> str:
+    if not rec:
+        return "-"
+    return " -> ".join("?" if rec.get(k) is None else f"{rec[k]:.2f}" for k in ("before", "after"))
 
 
 def _paper_cell(task: str, method: str) -> str:
