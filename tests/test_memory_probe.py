@@ -193,6 +193,8 @@ def test_handover_outcomes_count_every_demo(demos_and_model):
     assert set(out) <= {"success", "time-out", "repeated_goal", "no handover point", "truncated"}
     with pytest.raises(ValueError, match="--after"):
         mp.handover(CAMP.load(model), "MemoryT/SwapDirect-v0", eps)
+    with pytest.raises(ValueError, match="no moment to hand over"):
+        mp.handover(CAMP.load(model), "MemoryT/SwapDirect-v0", eps, after=1)
 
 
 # --- the command line ---------------------------------------------------------------------------

@@ -407,8 +407,14 @@ def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = N
         after = HANDOVER_POINTS[task_id][0]
     env = envs.make_env(task_id, obs_mode=obs_mode, max_episode_steps=10_000)
     if getattr(env.unwrapped, "memory_targets", None) is None:
+        env.close()
         raise ValueError(f"{task_id} does not say what its memory holds, so it has no "
                          f"handover point")
+    env.reset(seed=0)
+    if not _is_flags(_hidden_flags(env)):
+        env.close()
+        raise ValueError(f"{task_id}'s memory holds values that do not change within an episode "
+                         f"(not progress flags), so there is no moment to hand over at")
     outcomes: Counter = Counter()
     try:
         for ep in demos:
