@@ -30,7 +30,7 @@ def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
     from camp.base import load, trained_obs_mode
     from camp.data import load_dataset
     from camp.evaluation.memory_probe import (format_probe, memory_targets, probe_memory,
-                                              probe_rollouts, write_json)
+                                              probe_rollouts, trace_memory, write_json)
 
     ds = load_dataset(demos, episodes=episodes, load_env_states=True)
     task_id = task_id or ds.env_id
@@ -40,9 +40,10 @@ def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
     targets = memory_targets(task_id, [ep.env_states for ep in eps], hidden,
                              lengths=[len(ep.actions) for ep in eps])
     est = load(policy_dir, device="cpu")
-    report = probe_memory(est, eps, targets, model_name=policy_dir)
+    trace = trace_memory(est, eps)
+    report = probe_memory(est, eps, targets, model_name=policy_dir, trace=trace)
     if rollouts:
-        probe_rollouts(est, report, eps, targets, task_id, rollouts,
+        probe_rollouts(est, report, trace, targets, task_id, rollouts,
                        trained_obs_mode(policy_dir) or "state", hidden)
     click.echo(format_probe(report))
     if out:

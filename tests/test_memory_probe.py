@@ -202,10 +202,14 @@ def test_cli_probe_and_handover(demos_and_model, tmp_path):
     demos, model = demos_and_model
     out = tmp_path / "probe.json"
     res = CliRunner().invoke(cli, ["probe", "--policy", str(model), "--demos", str(demos),
-                                   "--out", str(out)])
+                                   "--rollouts", "1", "--out", str(out)])
     assert res.exit_code == 0, res.output
     assert "done (flags" in res.output and "codebook: perplexity" in res.output
-    assert "lstm h_t" in res.output and json.loads(out.read_text())["episodes"] == 4
+    report = json.loads(out.read_text())
+    assert "lstm h_t" in res.output and report["episodes"] == 4
+    # the h_t probe scored on the policy's own episode, step by step
+    assert "closed-loop episodes" in res.output and report["rollout"]["episodes"] == 1
+    assert len(report["rollout"]["targets"]["done"]["per_dim"]) == 3
     res = CliRunner().invoke(cli, ["handover", "--policy", str(model), "--episodes", "2",
                                    "--budget", "10"])
     assert res.exit_code == 0, res.output

@@ -90,8 +90,7 @@ def _flat_states(states: Any) -> np.ndarray:
         raise ValueError("the demonstrations have no env_states; collect them with camp-cli "
                          "collect (it records them) to probe for the hidden state")
     if isinstance(states, dict):
-        return np.concatenate([_flat_states(v).reshape(len(_flat_states(v)), -1)
-                               for v in states.values()], 1)
+        return np.concatenate([_flat_states(v) for v in states.values()], 1)
     return np.asarray(states, dtype=np.float64).reshape(len(states), -1)
 
 
@@ -168,11 +167,16 @@ def decision_windows(y: np.ndarray, episode: np.ndarray, steps: int = DECISION_S
     return out
 
 
+def fit_predict(X_fit: np.ndarray, y_fit: np.ndarray, X: np.ndarray) -> np.ndarray:
+    """Least-squares ``[X, 1] -> y`` fitted on ``X_fit, y_fit``; its predictions for ``X``."""
+    ones = lambda a: np.concatenate([a, np.ones((len(a), 1))], 1)  # noqa: E731
+    w, *_ = np.linalg.lstsq(ones(X_fit), y_fit, rcond=None)
+    return ones(X) @ w
+
+
 def linear_probe(X: np.ndarray, y: np.ndarray, train: np.ndarray) -> np.ndarray:
-    """Least-squares ``[X, 1] -> y`` fitted on the ``train`` rows; predictions for the others."""
-    Xb = np.concatenate([X, np.ones((len(X), 1))], 1)
-    w, *_ = np.linalg.lstsq(Xb[train], y[train], rcond=None)
-    return Xb[~train] @ w
+    """A probe fitted on the ``train`` rows; its predictions for the others."""
+    return fit_predict(X[train], y[train], X[~train])
 
 
 def code_lookup(codes: np.ndarray, y: np.ndarray, train: np.ndarray) -> np.ndarray:
@@ -231,11 +235,12 @@ def _score(pred: np.ndarray, truth: np.ndarray, kind: str, decision: np.ndarray 
 
 
 def probe_memory(est: Any, episodes: Sequence[Any], targets: dict[str, np.ndarray],
-                 model_name: str = "") -> ProbeReport:
-    """Probe ``est``'s memory over ``episodes`` for ``targets`` (:func:`memory_targets`)."""
+                 model_name: str = "", trace: MemoryTrace | None = None) -> ProbeReport:
+    """Probe ``est``'s memory over ``episodes`` for ``targets`` (:func:`memory_targets`);
+    ``trace``: its :func:`trace_memory` over them, if already run."""
     from camp.nn.vq import perplexity, usage
 
-    trace = trace_memory(est, episodes)
+    trace = trace if trace is not None else trace_memory(est, episodes)
     n = len(trace.episode)
     train = trace.episode % 2 == 0
     if train.all() or not train.any():
@@ -276,16 +281,16 @@ def _rec_before_finetune(est: Any) -> float | None:
     return None if v is None else float(v)
 
 
-def probe_rollouts(est: Any, report: ProbeReport, episodes: Sequence[Any],
+def probe_rollouts(est: Any, report: ProbeReport, trace: MemoryTrace,
                    targets: dict[str, np.ndarray], task_id: str, rollouts: int,
                    obs_mode: str, hidden: str | None = None) -> None:
-    """Score the ``h_t`` probe (fitted on all demonstrations) on the policy's own closed-loop
-    episodes (evaluation seeds): a memory that knows the flags on demonstrations but not on its
-    own rollouts was driven off its training distribution. Adds ``report.rollout``."""
+    """Score the ``h_t`` probe (fitted on all the demonstrations of ``trace``) on the policy's
+    own closed-loop episodes (evaluation seeds): a memory that knows the flags on
+    demonstrations but not on its own rollouts was driven off its training distribution. Adds
+    ``report.rollout``."""
     from camp import envs
     from camp.evaluation import EVAL_SEED_OFFSET
 
-    trace = trace_memory(est, episodes)
     env = envs.make_env(task_id, obs_mode=obs_mode)
     policy = est.as_policy()
     feats, states = [], []
@@ -306,11 +311,7 @@ def probe_rollouts(est: Any, report: ProbeReport, episodes: Sequence[Any],
     out = {"episodes": rollouts, "steps": len(X), "targets": {}}
     for name, y in targets.items():
         kind = "flags" if _is_flags(y) else "values"
-        all_train = np.ones(len(y) + len(X), bool)
-        all_train[len(y):] = False
-        pred = linear_probe(np.concatenate([trace.h, X]), np.concatenate([y, live[name]]),
-                            all_train)
-        per, allr, _ = _score(pred, live[name], kind, None)
+        per, allr, _ = _score(fit_predict(trace.h, y, X), live[name], kind, None)
         out["targets"][name] = {"kind": kind, "per_dim": per, "all_right": allr}
     report.rollout = out
 
