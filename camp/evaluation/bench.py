@@ -221,8 +221,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
     demo_seeds: dict[tuple[int, str], list] = {}
     for n_demos, task, method, seed in mine:
         tag = task.replace("/", "_")
+        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
         if (n_demos, task) not in demo_seeds:
-            demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
             if json_path_for(demos).exists():
                 _log(f"{task}: demonstrations exist ({demos})")
             else:
@@ -231,7 +231,6 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                     task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
                     action_noise=cfg.action_noise))
             demo_seeds[(n_demos, task)] = [ep.seed for ep in load_dataset(demos)]
-        demos = out / "demos" / f"{tag}__{obs_mode}__{n_demos}{noise_tag}.h5"
         name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
         model_dir = out / "models" / name
         if (model_dir / "config.json").exists():
