@@ -197,7 +197,7 @@ def test_arm_weight_is_cancelled_and_pushes_are_bounded(twins):
         over_cap.append(np.max(np.abs(tau) / cap))
     assert np.median(normals) > 20 and np.median(mismatch) < 0.1, (normals, mismatch)
     # the cap is set from the joint error before each substep; a slip moves the joints within it
-    # (a slip step reached 2.01x with one OpenMP thread, 1.99x with two; uncapped drives hold
+    # (a slip step reached 2.01x with one OpenMP thread, under 2x with two; uncapped drives hold
     # the same press at about 35x the cap)
     assert np.median(over_cap) <= 1.5 and np.max(over_cap) <= 3.0, over_cap
 
