@@ -104,6 +104,23 @@ def test_expert_is_deterministic():
     assert np.array_equal(a, b)
 
 
+def test_an_expert_reused_across_episodes_acts_as_a_fresh_one():
+    """Collection reuses one env and one expert for every demonstration: an episode's actions
+    must depend on its seed only. (Find-Track's expert once planned its second episode around
+    the stops it had found in the one before: in one run over seeds 0-10, seed 5 took 197
+    steps instead of 209 and seed 10 failed, which a fresh expert solves in 121.)"""
+    from camp.evaluation.demos import run_episode
+
+    task = "MemoryT/FindTrack-v0"
+    env = pusht_tasks.make_env(task, obs_mode="keypoints")
+    expert = pusht_tasks.make_expert(env)
+    run_episode(env, expert, 4)  # finds tracks 0 and 1 blocked
+    reused = run_episode(env, expert, 5)["actions"]
+    fresh_env = pusht_tasks.make_env(task, obs_mode="keypoints")
+    fresh = run_episode(fresh_env, pusht_tasks.make_expert(fresh_env), 5)["actions"]
+    assert len(reused) == len(fresh) and np.array_equal(reused, fresh)
+
+
 def test_same_situation_gets_the_same_push():
     """Two episodes of the same expert, with different episode seeds, push the same way from
     the same state: the pushes are a function of what the demonstrator sees (learnable), only

@@ -72,10 +72,12 @@ class _Expert:
         if seed is None:
             seed = zlib.crc32(np.ascontiguousarray(u.get_state()).tobytes())
         self.rng = np.random.default_rng(seed)
+        self._goal = None
+        # the task's memory first: the controller's walls may depend on it (Find-Track's stops
+        # found by trying), and must not be the last episode's
+        self._init_task()
         self.controller = PushController(u.n_blocks, self._planner_statics(),
                                          **self.controller_kwargs)
-        self._goal = None
-        self._init_task()
         self._needs_init = False
 
     def _planner_statics(self):
