@@ -32,21 +32,44 @@ def test_a_shipped_checkpoint_loads_and_acts_in_its_task(folder: Path):
     assert recorded_task(folder)["env_id"] == f"MemoryT/{folder.parent.name}"
     # inference weights only: the training weights and the history stay out of the repository
     assert not (folder / "model_raw.safetensors").exists()
-    env = envs.make_env(f"MemoryT/{folder.parent.name}",
-                        obs_mode=trained_obs_mode(folder) or "state")
+    task = f"MemoryT/{folder.parent.name}"
+    env = envs.make_env(task, obs_mode=trained_obs_mode(folder) or "state")
     actor = policy.as_policy()
     actor.reset()
     obs, _ = env.reset(seed=EVAL_SEED_OFFSET)
     sim = env.unwrapped.sim
-
-    def gap() -> float:  # pusher to the nearest block
-        return min(float(np.hypot(*(np.subtract(sim.agent.position, b.position))))
-                   for b in sim.blocks)
-
-    start = gap()
+    start = _gap(sim)
+    path = []
     for _ in range(24):
         action = actor.act(obs)
         assert env.action_space.contains(np.asarray(action, dtype=env.action_space.dtype))
         obs, *_ = env.step(action)
-    # it goes for the block (the experts it imitates reach it within about 20 steps)
-    assert gap() < min(start, 120.0), (start, gap())
+        path.append(tuple(sim.agent.position))
+    if len(sim.blocks) > 1:
+        # the Swap tasks begin the same way in every episode (red to the buffer): the policy
+        # follows its demonstrator (the shipped ones stay within 18 px of the expert here)
+        expert_path = _expert_path(task, EVAL_SEED_OFFSET, len(path))
+        assert np.hypot(*(np.subtract(path, expert_path)).T).max() < 40.0
+    else:
+        # the first push side and goal vary between episodes: it must at least go for the block
+        # (the experts it imitates reach it within about 20 steps)
+        assert _gap(sim) < min(start, 120.0), (start, _gap(sim))
+
+
+def _gap(sim) -> float:
+    """The pusher's distance to the nearest block."""
+    return min(float(np.hypot(*(np.subtract(sim.agent.position, b.position)))) for b in sim.blocks)
+
+
+def _expert_path(task: str, seed: int, steps: int) -> list:
+    import pusht_tasks
+
+    env = pusht_tasks.make_env(task)
+    expert = pusht_tasks.make_expert(env)
+    obs, info = env.reset(seed=seed)
+    expert.reset(seed=seed)
+    out = []
+    for _ in range(steps):
+        obs, _, _, _, info = env.step(expert.act(obs, info))
+        out.append(tuple(env.unwrapped.sim.agent.position))
+    return out
