@@ -81,6 +81,13 @@ def test_any_input_dtype_gives_the_float32_computation():
     np.testing.assert_array_equal(n.unnormalize("action", y.astype(np.float64)),
                                   n.unnormalize("action", y))
     assert n.normalize("action", x.astype(np.float64)).dtype == np.float32
+    # what a head outputs is not the image of a float32 action: there float64 arithmetic rounds
+    # differently (a tenth of these values), so only the float32 computation matches training's
+    # torch path bit for bit
+    out = np.random.default_rng(1).uniform(-1.0, 1.0, (5000, 4)).astype(np.float32)
+    via_torch = n.unnormalize("action", torch.from_numpy(out)).numpy()
+    np.testing.assert_array_equal(n.unnormalize("action", out), via_torch)
+    np.testing.assert_array_equal(n.unnormalize("action", out.astype(np.float64)), via_torch)
 
 
 def test_statistics_are_float32_and_a_constant_costs_no_division_by_zero():
