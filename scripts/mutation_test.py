@@ -18,8 +18,10 @@ Not part of CI (it takes a while): run it by hand, one group at a time, at low p
     python scripts/mutation_test.py --report-only              # rewrite the report from the runs
 
 It writes ``docs/mutation_report.md`` (the command, the CPU time each group took, killed and
-surviving mutants per group) and ``<work>/<group>/results.json``. Survivors that are equivalent
-to the original, and why, are listed in :data:`EQUIVALENT`; any other survivor is a gap.
+surviving mutants per group), ``<work>/<group>/results.json`` and every group's last result in
+``docs/mutation_results.json`` (so the report keeps the groups not run this time). Survivors
+that are equivalent to the original, and why, are listed in :data:`EQUIVALENT`; any other
+survivor is a gap.
 Needs mutmut (``pip install mutmut==3.8.1``, the ``mutation`` extra of ``setup.cfg``).
 """
 
@@ -39,6 +41,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORT = ROOT / "docs" / "mutation_report.md"
+#: every group's last result, kept beside the report: a run of one group on a fresh machine (an
+#: empty ``--work``) keeps the other groups' rows
+RESULTS = ROOT / "docs" / "mutation_results.json"
 SOURCES = ["camp", "pusht_tasks", "maniskill_tasks", "memory_manip", "cli"]
 # mutmut's names: <module>.x_<function>__mutmut_<n>, methods <module>.xǁ<Class>ǁ<method>__mutmut_<n>
 C = "ǁ"
@@ -375,10 +380,14 @@ def main(argv: list[str] | None = None) -> int:
                  else run_group(name, args.work, mutmut, args.resume))
             c = _counts(r["statuses"])
             print(f"[mutation] {name}: {c} in {r['cpu_s'] / 60:.1f} CPU min", flush=True)
-    results = [json.loads((args.work / n / "results.json").read_text()) for n in GROUPS
-               if (args.work / n / "results.json").exists()]
-    write_report(results, "nice -n 15 python scripts/mutation_test.py" +
-                 "".join(f" --group {n}" for n in (args.group or [])))
+    kept = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    for n in GROUPS:  # this run's groups (and any other found in --work) replace the kept ones
+        if (args.work / n / "results.json").exists():
+            kept[n] = json.loads((args.work / n / "results.json").read_text())
+    kept = {n: kept[n] for n in GROUPS if n in kept}
+    RESULTS.write_text(json.dumps(kept, indent=1) + "\n")
+    write_report(list(kept.values()), "nice -n 15 python scripts/mutation_test.py" +
+                 ("".join(f" --group {n}" for n in kept) if len(kept) < len(GROUPS) else ""))
     print(f"[mutation] wrote {REPORT}")
     return 0
 
