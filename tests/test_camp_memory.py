@@ -27,6 +27,17 @@ def test_dct_basis_matches_scipy_dct_ii():
                                atol=1e-10)
 
 
+def test_dct_basis_takes_every_k_from_one_to_the_length_and_refuses_the_rest():
+    """k = 1 (the mean alone) and k = L (the whole basis) are valid; k = 0 and k > L are errors
+    that say what is allowed."""
+    one = dct_basis(40, 1)
+    np.testing.assert_allclose(one, np.full((40, 1), 1.0 / math.sqrt(40)), atol=1e-12)
+    assert dct_basis(40, 40).shape == (40, 40)
+    for bad in (0, 41):
+        with pytest.raises(ValueError, match="1 <= k <= length"):
+            dct_basis(40, bad)
+
+
 def test_smooth_trajectory_is_reconstructed_from_k_coefficients():
     length, k = 300, 32
     s = np.linspace(0.0, 1.0, length)
