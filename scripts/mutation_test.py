@@ -171,6 +171,14 @@ EQUIVALENT: dict[str, str] = {
         "(the entropy sums over `p > 0`)",
     "camp.data.normalize.xǁNormalizerǁnormalize__mutmut_11":
         "equivalent on a CPU-only machine: the `device=` dropped is the CPU, where the tensor is",
+    "pusht_tasks.multi_goals.xǁMultiGoalsEnvǁ_reset_progress__mutmut_16":
+        "`np.full(3, -1, None)`: numpy infers int64 from the fill value -1 (on a 64-bit "
+        "platform), the dtype it replaces",
+    "pusht_tasks.multi_goals.xǁMultiGoalsEnvǁ_reset_progress__mutmut_19":
+        "`np.full(3, -1, )`: as above, the inferred dtype is int64",
+    "camp.nn.memory.x_consistency_loss__mutmut_17":
+        "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
+        "offset adds no term either way",
 }
 #: functions whose every argument reaches a float32 conversion in ``Normalizer.__init__``: a
 #: dtype dropped there (``np.asarray(v, None)``) is equivalent
@@ -179,10 +187,15 @@ _CAST_LATER = ("camp.data.normalize.xǁNormalizerǁfrom_dict__mutmut_",)
 #: Kinds of equivalent mutants, recognised by their diff (a regex on the changed lines, both the
 #: removed and the added line shown in the report). Each rule says why no test can fail on it.
 EQUIVALENT_KINDS: list[tuple[str, str]] = [
-    (r"^\+.*(device=None|as_tensor\([^()]*, \)|dev = None$)",
+    (r"^\+.*(device=None|dev = None$)",
      "equivalent on a CPU-only machine: `device=None` (or no device) is the CPU, where every "
      "tensor here lives; it differs only for CUDA tensors"),
     (r"^\+.*\.astype\(None\)", "equivalent: `astype(None)` is float64, the type it replaces"),
+    (r"^\+.*\b(valid|m) = .*\.to\(None\)$",
+     "equivalent: `.to(None)` keeps the bool mask, and torch promotes a bool mask to the loss's "
+     "float32 in the product and in the division, so the loss is the same"),
+    (r"^\+.*torch\.einsum\(\"LK,\.\.\.(LD->\.\.\.KD|KD->\.\.\.LD)\"",
+     "equivalent: upper-case einsum subscripts are other letters, renamed consistently"),
     (r"^\+\s+(b = np\.asarray\(block_pos, (dtype=None)?\)|for c in np\.asarray\(cover_pos, (dtype=None)?\))",
      "equivalent: the positions are float arrays (the simulator's), which numpy keeps as they are"),
 ]
@@ -281,6 +294,24 @@ def run_group(name: str, work_root: Path, mutmut: str, resume: bool = False) -> 
     return result
 
 
+def _only_drops_a_device(changed: str) -> bool:
+    """A one-line change that sets one ``device=...`` argument to None or removes it, or that
+    changes only how ``ActionMemory.initial_state`` picks its device (the argument or the
+    module's): on a CPU-only machine every choice is the CPU."""
+    removed = [line[1:] for line in changed.splitlines() if line.startswith("-")]
+    added = [line[1:] for line in changed.splitlines() if line.startswith("+")]
+    if len(removed) != 1 or len(added) != 1:
+        return False
+    if removed[0].strip().startswith("dev = device if") and added[0].strip().startswith("dev = "):
+        return True
+    squeeze = lambda line: re.sub(r",\s*\)", ")", line).replace(" ", "")  # noqa: E731
+    for m in re.finditer(r"device=[^,()]*(\([^()]*\))?", removed[0]):
+        for repl in ("device=None", ""):
+            if squeeze(removed[0][:m.start()] + repl + removed[0][m.end():]) == squeeze(added[0]):
+                return True
+    return False
+
+
 def equivalent_reason(name: str, diff: str) -> str | None:
     """Why a survivor is equivalent to the original, or None (then it is a gap in the tests)."""
     if name in EQUIVALENT:
@@ -291,6 +322,8 @@ def equivalent_reason(name: str, diff: str) -> str | None:
         return "equivalent: `bool(None)` is `bool(False)`, the default it replaces"
     changed = "\n".join(line for line in diff.splitlines()
                         if line[:1] in "+-" and not line.startswith(("+++", "---")))
+    if _only_drops_a_device(changed):
+        return EQUIVALENT_KINDS[0][1]
     for pattern, why in EQUIVALENT_KINDS:
         if re.search(pattern, changed, re.M):
             return why

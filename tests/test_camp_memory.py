@@ -193,3 +193,44 @@ def test_two_coefficient_weights_and_the_initial_state():
     assert h.shape == c.shape == (2, 4, 16) and not h.any() and not c.any()
     coef = mem.coefficients(torch.randn(4, 7, 16))
     assert coef.shape == (4, 7, 2, 3)
+
+
+def test_losses_count_every_valid_pair_and_step_and_stay_float32():
+    torch.manual_seed(1)
+    recon = torch.randn(1, 6, 4, 2)
+    # an offset it cannot compare does not end the loop: [4, 2] is [2] alone
+    torch.testing.assert_close(consistency_loss(recon, [4, 2]), consistency_loss(recon, [2]))
+    # exactly one valid pair (steps 2 and 3) still counts, and only it
+    mask = torch.zeros(1, 6, dtype=torch.bool)
+    mask[0, 2:4] = True
+    one_pair = ((recon[0, 2, :3] - recon[0, 3, 1:]) ** 2).sum(-1).mean()
+    torch.testing.assert_close(consistency_loss(recon, [1], mask), one_pair)
+    # the masked reconstruction loss is the mean over the valid steps (three of five here)
+    pred, target = torch.zeros(1, 5, 2, 1), torch.randn(1, 5, 2, 1)
+    w = torch.tensor([1.0, 0.5])
+    keep = torch.tensor([[True, False, True, True, False]])
+    per_step = ((target ** 2).sum(-1) * w).sum(-1)[0]
+    expected = per_step[[0, 2, 3]].mean()
+    torch.testing.assert_close(reconstruction_loss(pred, target, w, keep), expected)
+    # the buffers are float32 (a float64 weight vector would turn every loss into float64)
+    for kind in ("dct", "dft", "raw"):
+        basis = TrajectoryBasis(kind, 8, 3, gamma=1.0)
+        assert basis.weights.dtype == basis.basis.dtype == torch.float32
+        assert basis.weights.shape == (basis.num_coefficients,)
+        coef = basis.coefficients(torch.randn(2, 8, 2))
+        assert reconstruction_loss(coef, coef + 1, basis.weights).dtype == torch.float32
+
+
+def test_dft_basis_clamps_k_to_half_the_length_and_refuses_bad_sizes():
+    for length in (7, 8):  # odd and even: at most ceil(L / 2) frequencies
+        top = (length + 1) // 2
+        for k in (top, top + 1, 50):
+            b, freqs = dft_basis(length, k)
+            assert b.shape == (length, 2 * top - 1) and int(freqs.max()) == top - 1
+            np.testing.assert_allclose(b.T @ b, np.eye(2 * top - 1), atol=1e-10)
+    assert dft_basis(1, 3)[0].shape == (1, 1)  # a one-step window: the constant column alone
+    for length, k in ((0, 3), (5, 0), (-1, 2)):
+        with pytest.raises(ValueError, match="length >= 1 and k >= 1"):
+            dft_basis(length, k)
+    with pytest.raises(ValueError, match="recon_target must be one of"):
+        TrajectoryBasis("wavelet", 8, 3, gamma=1.0)
