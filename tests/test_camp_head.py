@@ -81,3 +81,60 @@ def test_traced_sampling_equals_eager_for_any_batch():
         cond, noise = torch.randn(b, 5), torch.randn(b, 8, 2)
         torch.testing.assert_close(head.sample(cond, noise, fast), head.sample(cond, noise),
                                    atol=1e-5, rtol=1e-4)
+
+
+def _point_mass_denoiser(head: DiffusionHead, x0: torch.Tensor):
+    """The exact noise prediction for data that is always ``x0``: ``eps = (x_t - sqrt(abar_t) x0)
+    / sqrt(1 - abar_t)``; called once per DDIM step, in the order of the sampler's timesteps."""
+    abar = head.infer_scheduler.alphas_cumprod
+    steps = iter(head.infer_scheduler.timesteps.tolist())
+
+    def forward(x, _films):
+        a = abar[next(steps)]
+        return (x - a.sqrt() * x0) / (1 - a).sqrt()
+    return forward
+
+
+@pytest.mark.parametrize("spacing, first", [("leading", 90), ("trailing", 99)])
+def test_ddim_with_an_exact_denoiser_returns_the_data_and_clips_to_the_action_range(spacing, first):
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=16, num_inference_steps=16,
+                         ddim_spacing=spacing).eval()
+    ts = head.infer_scheduler.timesteps.tolist()
+    assert len(ts) == 16 and ts[0] == first and ts == sorted(ts, reverse=True)
+    g = torch.Generator().manual_seed(0)
+    x0 = torch.rand(3, 8, 2, generator=g) * 1.6 - 0.8
+    noise = torch.randn(3, 8, 2, generator=g)
+    out = head.sample(torch.zeros(3, 5), noise, _point_mass_denoiser(head, x0))
+    # deterministic DDIM (eta = 0) ending at alpha_bar = 1 gives back the data itself
+    torch.testing.assert_close(out, x0, atol=1e-4, rtol=0)
+    far = torch.full((1, 8, 2), 3.0)  # outside [-1, 1]: the sample is clipped to the range
+    out = head.sample(torch.zeros(1, 5), torch.randn(1, 8, 2, generator=g),
+                      _point_mass_denoiser(head, far))
+    assert float(out.abs().max()) <= 1.0 + 1e-6 and float(out.min()) > 0.9
+    with pytest.raises(ValueError, match="ddim_spacing must be 'leading' or 'trailing'"):
+        DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=16, ddim_spacing="linspace")
+
+
+def test_training_loss_is_the_noise_prediction_error_on_the_ddpm_schedule():
+    torch.manual_seed(0)
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=16, num_train_timesteps=100)
+    actions, cond = torch.rand(4, 8, 2) * 2 - 1, torch.randn(4, 5)
+    # the same draws the loss makes: noise, then the diffusion steps k in [0, 100)
+    g = torch.Generator().manual_seed(3)
+    noise = torch.randn(actions.shape, generator=g)
+    k = torch.randint(0, 100, (4,), generator=g)
+    abar = head.train_scheduler.alphas_cumprod[k][:, None, None]
+    noisy = abar.sqrt() * actions + (1 - abar).sqrt() * noise
+    with torch.no_grad():
+        err = (head.unet(noisy, k, cond) - noise) ** 2  # (B, H, A)
+        plain = head.loss(actions, cond, torch.Generator().manual_seed(3))
+        w = torch.zeros(8)
+        w[:3] = torch.tensor([1.0, 2.0, 1.0])
+        weighted = head.loss(actions, cond, torch.Generator().manual_seed(3), weights=w)
+    torch.testing.assert_close(plain, err.mean())
+    by_hand = (err * w[None, :, None]).sum() / (w.sum() * 4 * 2)
+    torch.testing.assert_close(weighted, by_hand)
+    # the schedule is Diffusion Policy's: squared-cosine betas, noise almost pure at the end
+    assert head.train_scheduler.config.beta_schedule == "squaredcos_cap_v2"
+    assert head.num_train_timesteps == 100
+    assert float(head.train_scheduler.alphas_cumprod[-1]) < 1e-3 < float(head.train_scheduler.alphas_cumprod[0])
