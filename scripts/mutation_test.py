@@ -180,6 +180,12 @@ EQUIVALENT: dict[str, str] = {
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",
 }
+#: ``DiffusionHead.traced_forward``: mutants of the example inputs the trace runs once (their
+#: batch size, the condition, which step's FiLM): the traced function takes the sample and
+#: the FiLM tensors as its inputs, so the example fixes no value, and the traced graph
+#: broadcasts over any batch (``test_traced_sampling_equals_eager_for_any_batch``: 1 and 3)
+_TRACE_EXAMPLE = tuple(f"camp.nn.diffusion.xǁDiffusionHeadǁtraced_forward__mutmut_{i}"
+                       for i in (19, 20, 21, 22, 23, 24, 34, 35, 36, 37, 41, 44, 50, 54))
 #: functions whose every argument reaches a float32 conversion in ``Normalizer.__init__``: a
 #: dtype dropped there (``np.asarray(v, None)``) is equivalent
 _CAST_LATER = ("camp.data.normalize.xǁNormalizerǁfrom_dict__mutmut_",)
@@ -304,6 +310,9 @@ def _only_drops_a_device(changed: str) -> bool:
         return False
     if removed[0].strip().startswith("dev = device if") and added[0].strip().startswith("dev = "):
         return True
+    for m in re.finditer(r"\.to\((dev|[\w.]*\.device)\)", removed[0]):
+        if removed[0][:m.start()] + ".to(None)" + removed[0][m.end():] == added[0]:
+            return True
     squeeze = lambda line: re.sub(r",\s*\)", ")", line).replace(" ", "")  # noqa: E731
     for m in re.finditer(r"device=[^,()]*(\([^()]*\))?", removed[0]):
         for repl in ("device=None", ""):
@@ -316,6 +325,10 @@ def equivalent_reason(name: str, diff: str) -> str | None:
     """Why a survivor is equivalent to the original, or None (then it is a gap in the tests)."""
     if name in EQUIVALENT:
         return EQUIVALENT[name]
+    if name in _TRACE_EXAMPLE:
+        return ("equivalent: an example input of the trace; the traced forward takes the sample "
+                "and the FiLM tensors as inputs, so the example fixes no value and the graph "
+                "broadcasts over any batch (tested at batch 1 and 3)")
     if name.startswith(_CAST_LATER) and re.search(r"^\+.*np\.asarray\(v\[\"m(in|ax)\"\], (None)?\)", diff, re.M):
         return "equivalent: `Normalizer.__init__` casts the statistics to float32 anyway"
     if re.search(r"^\+.*d\.get\(\"_exact_constants\", (None)?\)", diff, re.M):

@@ -138,3 +138,29 @@ def test_training_loss_is_the_noise_prediction_error_on_the_ddpm_schedule():
     assert head.train_scheduler.config.beta_schedule == "squaredcos_cap_v2"
     assert head.num_train_timesteps == 100
     assert float(head.train_scheduler.alphas_cumprod[-1]) < 1e-3 < float(head.train_scheduler.alphas_cumprod[0])
+
+
+def test_the_head_defaults_are_diffusion_policy_s_and_its_sizes_reach_the_unet():
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32))
+    assert head.num_train_timesteps == head.train_scheduler.config.num_train_timesteps == 100
+    assert len(head.infer_scheduler.timesteps) == 16
+    assert head.unet.time_mlp[1].in_features == 128  # the diffusion-step embedding
+    assert {m.num_groups for m in head.unet.modules() if isinstance(m, torch.nn.GroupNorm)} == {8}
+    assert {m.kernel_size for m in head.unet.modules()
+            if isinstance(m, torch.nn.Conv1d) and m.kernel_size != (1,) and m.stride == (1,)} == {(5,)}
+    small = DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=32, kernel_size=3,
+                          n_groups=4, num_train_timesteps=50, num_inference_steps=10)
+    assert {m.num_groups for m in small.unet.modules() if isinstance(m, torch.nn.GroupNorm)} == {4}
+    assert small.unet.time_mlp[1].in_features == 32 and small.num_train_timesteps == 50
+    assert len(small.infer_scheduler.timesteps) == 10 and int(small.infer_scheduler.timesteps.max()) < 50
+
+
+def test_float64_slot_weights_give_the_float32_loss():
+    torch.manual_seed(0)
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=16)
+    actions, cond = torch.rand(3, 8, 2) * 2 - 1, torch.randn(3, 5)
+    w32 = torch.linspace(0.5, 1.5, 8)
+    a = head.loss(actions, cond, torch.Generator().manual_seed(0), weights=w32)
+    b = head.loss(actions, cond, torch.Generator().manual_seed(0), weights=w32.double())
+    assert a.dtype == b.dtype == torch.float32
+    torch.testing.assert_close(a, b)

@@ -229,6 +229,7 @@ def test_dft_basis_clamps_k_to_half_the_length_and_refuses_bad_sizes():
             assert b.shape == (length, 2 * top - 1) and int(freqs.max()) == top - 1
             np.testing.assert_allclose(b.T @ b, np.eye(2 * top - 1), atol=1e-10)
     assert dft_basis(1, 3)[0].shape == (1, 1)  # a one-step window: the constant column alone
+    assert dft_basis(6, 1)[0].shape == (6, 1)  # k = 1: the constant column alone
     for length, k in ((0, 3), (5, 0), (-1, 2)):
         with pytest.raises(ValueError, match="length >= 1 and k >= 1"):
             dft_basis(length, k)
