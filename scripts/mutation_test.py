@@ -176,6 +176,12 @@ EQUIVALENT: dict[str, str] = {
         "platform), the dtype it replaces",
     "pusht_tasks.multi_goals.xǁMultiGoalsEnvǁ_reset_progress__mutmut_19":
         "`np.full(3, -1, )`: as above, the inferred dtype is int64",
+    **{f"camp.nn.diffusion.xǁDiffusionHeadǁ__init____mutmut_{i}":
+       "a scheduler argument dropped whose diffusers default (0.43) is the value given: "
+       "`clip_sample=True`, `prediction_type='epsilon'`, `set_alpha_to_one=True`, `steps_offset=0`"
+       for i in (35, 36, 53, 54)},
+    "camp.nn.diffusion.xǁDiffusionHeadǁloss__mutmut_15":
+        "`torch.randint(T, size)` is `torch.randint(0, T, size)`: the low bound defaults to 0",
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",
