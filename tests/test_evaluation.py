@@ -4,6 +4,7 @@ whose outcomes are known (a success is a success, a memory failure is counted wi
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -114,11 +115,68 @@ class _ExpertTwin:
         return action
 
 
+#: What `_ExpertTwin` did on the evaluation seeds the tests below use (actions and the
+#: observations it saw), recorded by `python tests/test_evaluation.py`; replaying it costs
+#: only the env steps, not the expert's planning (mutation testing runs these tests per mutant)
+RECORDED = Path(__file__).parent / "data" / "multigoals_expert_episodes.npz"
+RECORDED_SEEDS = {"expert": [EVAL_SEED_OFFSET + i for i in (0, 1, 2, 4)],
+                  "forget": [EVAL_SEED_OFFSET + 5]}
+
+
+class _Replay:
+    """A scripted policy: plays back `_ExpertTwin`'s recorded actions for the episode's seed
+    (the memoryless twin's on ``forget_seeds``), checking that the evaluated env shows the
+    observations the twin saw -- a change of the task's dynamics fails here, not silently."""
+
+    def __init__(self, forget_seeds=()):
+        self.forget_seeds = set(forget_seeds)
+        self.data = dict(np.load(RECORDED))
+        self.steps = {}
+
+    def reset(self, seed=None):
+        kind = "forget" if seed in self.forget_seeds else "expert"
+        self.actions = self.data[f"{kind}_{seed}_actions"]
+        self.obs = self.data[f"{kind}_{seed}_obs"]
+        self.seed, self.i = seed, 0
+        self.steps[seed] = 0
+
+    def act(self, obs):
+        np.testing.assert_array_equal(
+            obs, self.obs[self.i], err_msg="the task's dynamics changed: re-record the episodes "
+            "with `python tests/test_evaluation.py`")
+        action = self.actions[self.i]
+        self.i += 1
+        self.steps[self.seed] += 1
+        return action
+
+
+def record_episodes(path=RECORDED) -> None:
+    """Run `_ExpertTwin` on the recorded seeds and save its actions and observations."""
+    out = {}
+    for kind, seeds in RECORDED_SEEDS.items():
+        for seed in seeds:
+            twin = _ExpertTwin(forget_seeds=seeds if kind == "forget" else ())
+            env = pusht_tasks.make_env(TASK)
+            obs, _ = env.reset(seed=seed)
+            twin.reset(seed=seed)
+            acts, seen = [], []
+            while True:
+                seen.append(obs)
+                acts.append(twin.act(obs))
+                obs, _, terminated, truncated, _ = env.step(acts[-1])
+                if terminated or truncated:
+                    break
+            out[f"{kind}_{seed}_actions"] = np.asarray(acts, np.float32)
+            out[f"{kind}_{seed}_obs"] = np.asarray(seen)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **out)
+
+
 def test_scripted_successes_and_memory_failures_are_counted(tmp_path):
     """Two episodes: the expert's success is counted as one; the memoryless twin's return to a
     finished region is a failure with its kind, in the result and in the JSON written."""
     base = EVAL_SEED_OFFSET + 4
-    policy = _ExpertTwin(forget_seeds=[base + 1])
+    policy = _Replay(forget_seeds=[base + 1])
     res = evaluate_policy(policy, TASK, episodes=2, seed=4, progress=False, out=tmp_path / "r.json")
     ok, bad = res.episodes
     assert (ok.seed, bad.seed) == (base, base + 1)
@@ -135,7 +193,7 @@ def test_scripted_successes_and_memory_failures_are_counted(tmp_path):
 
 
 def test_every_episode_of_a_perfect_policy_is_a_success():
-    policy = _ExpertTwin()
+    policy = _Replay()
     res = evaluate_policy(policy, TASK, episodes=3, seed=0, progress=False)
     assert [e.success for e in res.episodes] == [True, True, True]
     assert [e.seed for e in res.episodes] == [EVAL_SEED_OFFSET + i for i in range(3)]
@@ -154,3 +212,8 @@ def test_success_counts_once_reached_even_if_lost_later():
     assert d["n_success"] == 2 and d["n_episodes"] == 3
     assert d["success_once"] == 2 / 3 and d["success_at_end"] == 1 / 3
     assert d["failures"] == {"repeated_goal": 1}
+
+
+if __name__ == "__main__":
+    record_episodes()
+    print(f"wrote {RECORDED}")
