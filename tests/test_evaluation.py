@@ -6,12 +6,16 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import pusht_tasks
+from needs import need
 from camp.evaluation import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult, evaluate_policy,
                              wilson_interval)
+from camp.evaluation.rollouts import rollout, summarize_progress
 
 
 def test_wilson_interval_known_values():
@@ -213,6 +217,232 @@ def test_success_counts_once_reached_even_if_lost_later():
     assert d["success_once"] == 2 / 3 and d["success_at_end"] == 1 / 3
     assert d["failures"] == {"repeated_goal": 1}
 
+
+
+# ------------------------------------------------------------------ the contract of the API
+class _Counting(gym.Env):
+    """A task of no physics that never ends by itself and reports no ``is_success``: what
+    `rollout` does with the step limit and a missing success flag, without a simulator."""
+
+    observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float32)
+    action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t = 0
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        return np.full(1, self.t, np.float32), 0.0, False, False, {}
+
+
+class _Zero:
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return np.zeros(1, np.float32)
+
+
+def test_rollout_stops_at_the_step_limit_and_needs_a_success_flag():
+    env = _Counting()
+    assert env.spec is None  # no registered limit: rollout's own cap of 10,000 steps
+    ep = rollout(_Zero(), env, seed=3)
+    assert ep.steps == 10_000 and env.t == 10_000
+    assert not ep.success and not ep.success_once and not ep.success_at_end and ep.failure is None
+    assert ep.seed == 3 and ep.video is None and ep.progress == {}
+    assert rollout(_Zero(), env, seed=3, max_steps=5).steps == 5 == env.t
+    env.spec = gym.envs.registration.EnvSpec("Test/Counting-v0", max_episode_steps=7)
+    assert rollout(_Zero(), env, seed=3).steps == 7  # a registered limit, without a TimeLimit
+    assert rollout(_HoldStill(), pusht_tasks.make_env(TASK), seed=0, max_steps=4).steps == 4
+
+
+def test_rollout_video_shows_every_step_and_marks_the_outcome(tmp_path):
+    """The mp4 holds the reset frame and one frame per step; the frames of a solved episode
+    get a green border from the step it is solved, a failed episode's last frame a red one."""
+    import imageio.v2 as imageio
+
+    def border(frame):  # the mean colour of the 4 px border, against the frame's inside
+        edge = np.concatenate([frame[:3].reshape(-1, 3), frame[-3:].reshape(-1, 3)])
+        return edge.mean(0)
+
+    env = pusht_tasks.make_env(TASK, render_mode="rgb_array", render_size=48)
+    ep = rollout(_HoldStill(), env, EVAL_SEED_OFFSET, video=tmp_path / "fail.mp4", max_steps=3)
+    assert ep.video == str(tmp_path / "fail.mp4")
+    frames = np.stack(imageio.mimread(ep.video, memtest=False)).astype(float)
+    assert len(frames) == 1 + 3
+    env.reset(seed=EVAL_SEED_OFFSET)
+    assert np.abs(frames[0] - env.render()).mean() < 3  # the reset frame, unmarked (mp4 is lossy)
+    for f in frames[:-1]:
+        assert np.abs(border(f) - [220, 40, 40]).max() > 60  # not red before the end
+    r, g, b = border(frames[-1])
+    assert r > 180 and g < 90 and b < 90  # red: failed
+    base = RECORDED_SEEDS["expert"][0]
+    policy = _Replay()
+    ep = rollout(policy, env, base, video=tmp_path / "ok.mp4")
+    frames = np.stack(imageio.mimread(ep.video, memtest=False)).astype(float)
+    assert ep.success and len(frames) == 1 + ep.steps == 1 + policy.steps[base]
+    r, g, b = border(frames[-1])
+    assert g > 160 and r < 90 and b < 110  # green: solved
+    r, g, b = border(frames[len(frames) // 2])
+    assert not (g > 160 and r < 90)  # mid-episode, not yet solved: no border
+
+
+def test_evaluation_records_what_it_ran(monkeypatch, capsys):
+    """The config written with the results says what ran: task, seeds, observation mode, env
+    arguments, the policy, the process count, wall time, package versions; the progress bar
+    counts episodes and successes."""
+    from camp.data import versions
+    from camp.evaluation import rollouts
+
+    clock = iter([1000.0, 1003.1416])
+    monkeypatch.setattr(rollouts, "time", type("Clock", (), {"time": staticmethod(lambda: next(clock))}))
+    res = evaluate_policy(_HoldStill(), TASK, episodes=2, seed=7, max_episode_steps=3)
+    assert res.env_id == TASK and res.config == {
+        "env_id": TASK, "episodes": 2, "seed": 7, "obs_mode": "state",
+        "env_kwargs": {"max_episode_steps": 3}, "eval_seeds": [EVAL_SEED_OFFSET + 7, EVAL_SEED_OFFSET + 8],
+        "policy": "_HoldStill", "num_envs": 1, "threads_per_env": torch.get_num_threads(),
+        "wall_s": 3.1, "versions": versions()}
+    err = capsys.readouterr().err
+    assert f"eval {TASK}: 100%" in err and "2/2 [" in err and ("ep/s" in err or "s/ep" in err)
+    assert "success=0/2" in err
+    d = res.to_dict()
+    assert d["ci95"] == [0.0, wilson_interval(0, 2)[1]] and d["mean_steps"] == 3.0
+    assert d["progress"] == summarize_progress(res.episodes) and "goals_done_final" in d["progress"]
+    assert res.episodes[0].progress["goals_done_final"] == 0
+
+
+def test_evaluation_defaults_fifty_episodes_from_seed_zero_with_a_bar(capsys):
+    res = evaluate_policy(_HoldStill(), TASK, max_episode_steps=1)
+    assert [e.seed for e in res.episodes] == [EVAL_SEED_OFFSET + i for i in range(50)]
+    assert "50/50 [" in capsys.readouterr().err
+
+
+def test_one_episode_results():
+    """With one episode the rates are that episode's (nothing divides by more than one)."""
+    res = evaluate_policy(_Replay(), TASK, episodes=1, seed=0, progress=False)
+    d = res.to_dict()
+    assert res.success_rate == 1.0 and d["success_once"] == 1.0 and d["success_at_end"] == 1.0
+    assert d["n_success"] == 1 and res.mean_steps == res.episodes[0].steps
+    e = EpisodeResult(seed=0, success=False, steps=3, failure="repeated_goal")
+    d = EvalResult(TASK, 0.0, (0.0, 1.0), 3.0, [e, e]).to_dict()
+    assert d["failures"] == {"repeated_goal": 2} and d["n_episodes"] == 2
+    assert EvalResult(TASK, 0.0, (0.0, 1.0), 0.0, []).to_dict()["n_success"] == 0
+
+
+def test_wilson_interval_edges():
+    assert wilson_interval(0, 0) == (0.0, 1.0)  # no episodes: nothing known
+    lo, hi = wilson_interval(1, 1)
+    assert hi == 1.0 and lo == pytest.approx(0.2065, abs=1e-3)
+    lo, hi = wilson_interval(0, 1)
+    assert lo == 0.0 and hi == pytest.approx(0.7935, abs=1e-3)
+    for n in range(1, 60):  # the bounds are clipped to [0, 1] (rounding exceeds 1 at n = 20)
+        assert wilson_interval(n, n)[1] <= 1.0 and wilson_interval(0, n)[0] >= 0.0
+
+
+def test_argument_checks_name_the_fix():
+    with pytest.raises(ValueError, match="num_envs must be >= 1, got 0"):
+        evaluate_policy(_HoldStill(), TASK, episodes=1, num_envs=0, workers=0)
+    assert evaluate_policy(_HoldStill(), TASK, episodes=1, max_episode_steps=1,
+                           progress=False).episodes[0].steps == 1
+    demo = [EVAL_SEED_OFFSET + i for i in range(7)]
+    with pytest.raises(ValueError, match=r"seeds \[1000000, 1000001, 1000002, 1000003, 1000004\] "):
+        evaluate_policy(_HoldStill(), TASK, episodes=8, exclude_seeds=demo)
+    res = evaluate_policy(_HoldStill(), TASK, episodes=2, seed=7, exclude_seeds=demo,
+                          max_episode_steps=1, progress=False)  # disjoint: accepted
+    assert len(res.episodes) == 2
+
+
+class _OnlyReset:
+    def reset(self):
+        pass
+
+
+class _OnlyAct:
+    def act(self, obs):
+        return obs
+
+
+def test_a_policy_needs_reset_and_act():
+    for p in (_OnlyReset(), _OnlyAct()):
+        with pytest.raises(TypeError, match=f"^{type(p).__name__} is not a policy"):
+            evaluate_policy(p, TASK, episodes=1, progress=False)
+
+
+SHIPPED = Path(__file__).parents[1] / "models" / "memory_t"
+
+
+def test_a_saved_policy_is_evaluated_by_its_folder_and_refused_on_another_task():
+    import camp
+
+    folder = SHIPPED / "MultiGoals-v0" / "dp"
+    kw = dict(episodes=1, obs_mode="keypoints", max_episode_steps=2, progress=False)
+    by_path = evaluate_policy(folder, TASK, **kw)
+    loaded = evaluate_policy(camp.load(folder), TASK, **kw)
+    assert by_path.config["policy"] == str(folder) and loaded.config["policy"] == "DiffusionPolicy"
+    assert by_path.episodes[0].progress == loaded.episodes[0].progress  # the same actions
+    other = SHIPPED / "FindTrack-v0" / "dp"
+    with pytest.raises(ValueError, match="trained on MemoryT/FindTrack-v0"):
+        evaluate_policy(other, TASK, **kw)
+    with pytest.raises(ValueError, match="observation 'state' has shape"):  # let through to it
+        evaluate_policy(other, TASK, allow_other_task=True, **{**kw, "obs_mode": "state"})
+
+
+class _Recorded:
+    """A scripted policy that records its task, as a fitted estimator's ``spec_`` does; it
+    holds still (a zero action of ``action_dim``, or the centre of the Push-T workspace)."""
+
+    def __init__(self, env_id, env_kwargs, action_dim=None):
+        self.spec_ = {"env_id": env_id, "env_kwargs": env_kwargs}
+        self.action_dim = action_dim
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        if self.action_dim is None:
+            return np.array([256.0, 256.0], np.float32)
+        return np.zeros(self.action_dim, np.float32)
+
+
+def test_only_a_stock_maniskill_task_takes_the_recorded_env_arguments():
+    """A stock ManiSkill policy brings its demos' control mode (an explicit argument wins);
+    a Memory-T policy's recorded arguments are not applied."""
+    res = evaluate_policy(_Recorded(TASK, {"render_size": 64}), TASK, episodes=1,
+                          max_episode_steps=1, progress=False)
+    assert res.config["env_kwargs"] == {"max_episode_steps": 1}
+    need("mani_skill", "the stock ManiSkill task PickCube-v1 is evaluated")
+    recorded = {"control_mode": "pd_ee_delta_pos", "obs_mode": "rgb", "max_episode_steps": 9}
+    res = evaluate_policy(_Recorded("PickCube-v1", recorded, action_dim=4), "PickCube-v1",
+                          episodes=1, max_episode_steps=2, progress=False)
+    assert res.config["env_kwargs"] == {"control_mode": "pd_ee_delta_pos", "max_episode_steps": 2}
+    res = evaluate_policy(_Recorded("PickCube-v1", recorded, action_dim=7), "PickCube-v1",
+                          episodes=1, max_episode_steps=2, progress=False,
+                          env_kwargs={"control_mode": "pd_ee_delta_pose"})
+    assert res.config["env_kwargs"]["control_mode"] == "pd_ee_delta_pose"
+    assert res.episodes[0].steps == 2
+
+
+def test_parallel_evaluation_gives_the_serial_results(monkeypatch, capsys, tmp_path):
+    """Two processes, each with its own copy of a scripted policy: the same episodes, in seed
+    order, the same videos, the bar counting both processes' episodes; the threads per process
+    default to the cores shared out."""
+    import torch
+
+    from camp.evaluation import rollouts
+
+    kw = dict(episodes=3, seed=0, max_episode_steps=200, n_videos=1)
+    serial = evaluate_policy(_Replay(), TASK, video_dir=tmp_path / "s", progress=False, **kw)
+    monkeypatch.setattr(rollouts.os, "cpu_count", lambda: 8)
+    parallel = evaluate_policy(_Replay(), TASK, num_envs=2, video_dir=tmp_path / "p", **kw)
+    assert parallel.config["num_envs"] == 2 and parallel.config["threads_per_env"] == 4
+    assert type(parallel.config["threads_per_env"]) is int
+    assert [e.__dict__ | {"video": None} for e in parallel.episodes] == [
+        e.__dict__ | {"video": None} for e in serial.episodes]
+    assert parallel.episodes[0].video.startswith(str(tmp_path / "p"))
+    assert [e.video for e in parallel.episodes[1:]] == [None, None]
+    assert "3/3 [" in capsys.readouterr().err
 
 if __name__ == "__main__":
     record_episodes()

@@ -357,6 +357,9 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
         results = _run_parallel(policy, env_id, obs_mode, env_kwargs, jobs, video_dir,
                                 num_envs, threads, bar)
     else:
+        import torch
+
+        threads = torch.get_num_threads()
         results = _run_seeds(_as_rollout_policy(policy), env_id, obs_mode, env_kwargs, jobs,
                              video_dir, bar)
     bar.close()
@@ -364,7 +367,8 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
     config = {"env_id": env_id, "episodes": episodes, "seed": seed, "obs_mode": obs_mode,
               "env_kwargs": env_kwargs, "eval_seeds": [seeds[0], seeds[-1]] if seeds else [],
               "policy": str(policy) if isinstance(policy, (str, Path)) else type(policy).__name__,
-              "num_envs": num_envs, "wall_s": round(time.time() - t0, 1),
+              "num_envs": num_envs, "threads_per_env": threads,
+              "wall_s": round(time.time() - t0, 1),
               "versions": versions()}
     result = EvalResult(env_id=env_id, success_rate=n_success / max(len(results), 1),
                         ci95=wilson_interval(n_success, len(results)),
