@@ -116,6 +116,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
         "mutants": _m("camp.evaluation.rollouts", "wilson_interval", "EvalResult.to_dict",
                       "rollout", "_run_seeds", "_run_job", "evaluate_policy", "_as_rollout_policy"),
         "tests": ["tests/test_evaluation.py"],
+        "also_copy": ["models/memory_t"],
     },
     "estimator": {
         "files": ["camp/base.py", "camp/policies/dp/policy.py", "camp/policies/camp/policy.py"],
@@ -232,7 +233,11 @@ def _config(group: dict) -> str:
     lines += [f"    {f}" for f in group["files"]]
     lines += ["pytest_add_cli_args_test_selection ="] + [f"    {t}" for t in group["tests"]]
     lines += ["pytest_add_cli_args =", "    -p", "    no:cacheprovider", "    -q",
-              "process_isolation = forkserver", "use_git_change_detection = false", ""]
+              "process_isolation = forkserver", "use_git_change_detection = false"]
+    # data the tests read beside the code (the shipped checkpoints a test loads by folder)
+    if group.get("also_copy"):
+        lines += ["also_copy ="] + [f"    {p}" for p in group["also_copy"]]
+    lines.append("")
     return "\n".join(lines)
 
 
