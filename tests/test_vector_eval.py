@@ -74,3 +74,12 @@ def test_parallel_evaluation_refuses_an_unpicklable_policy():
 
     with pytest.raises(ValueError, match="cannot be pickled"):
         evaluate_policy(Local(), TASK, episodes=2, num_envs=2, progress=False)
+
+
+def test_a_policy_that_fails_to_load_in_the_processes_is_an_error_not_a_hang(tmp_path):
+    """A worker process that cannot load the policy raises its error in the parent (a failing
+    ``Pool`` initializer would otherwise start new processes forever)."""
+    (tmp_path / "broken").mkdir()
+    with pytest.raises(FileNotFoundError, match="is not a saved policy"):
+        evaluate_policy(tmp_path / "broken", TASK, episodes=2, num_envs=2, threads_per_env=1,
+                        progress=False, max_episode_steps=2)

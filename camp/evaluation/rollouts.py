@@ -217,15 +217,23 @@ _PROCESS: dict[str, Any] = {}
 
 def _process_init(policy: Any, env_id: str, obs_mode: str, env_kwargs: dict, video_dir: Any,
                   threads: int) -> None:
+    """Load the policy and make the env of one process. An error is kept for the first job to
+    raise in the parent: a ``Pool`` whose initializer fails starts new processes forever, so
+    a policy folder that does not load would hang the evaluation instead of naming why."""
     import torch
 
-    torch.set_num_threads(threads)
-    _PROCESS.update(policy=_as_rollout_policy(policy), env_id=env_id, video_dir=video_dir,
-                    env=_make_eval_env(env_id, obs_mode, env_kwargs, video_dir))
+    try:
+        torch.set_num_threads(threads)
+        _PROCESS.update(policy=_as_rollout_policy(policy), env_id=env_id, video_dir=video_dir,
+                        env=_make_eval_env(env_id, obs_mode, env_kwargs, video_dir))
+    except Exception as e:
+        _PROCESS["error"] = e
 
 
 def _process_job(job: tuple[int, bool]) -> EpisodeResult:
     p = _PROCESS
+    if "error" in p:
+        raise p["error"]
     return _run_job(p["policy"], p["env"], p["env_id"], p["video_dir"], job)
 
 
