@@ -183,6 +183,17 @@ EQUIVALENT: dict[str, str] = {
        for i in (35, 36, 53, 54)},
     "camp.nn.diffusion.xǁDiffusionHeadǁloss__mutmut_15":
         "`torch.randint(T, size)` is `torch.randint(0, T, size)`: the low bound defaults to 0",
+    **{f"camp.evaluation.rollouts.x_rollout__mutmut_{i}":
+       "the initial `success` (None or True for False) is overwritten by the first step: the loop "
+       "runs at least once for every valid limit (`max_steps`, the task's limit, or 10,000; "
+       "`evaluate_policy` refuses a limit below 1)"
+       for i in (23, 24)},
+    "camp.evaluation.rollouts.x_evaluate_policy__mutmut_94":
+        "`os.cpu_count() or 2` for `or 1`: only where the core count is unknown, and then both give "
+        "one thread per process (`max(1, 2 // n)` and `max(1, 1 // n)` are 1 for n >= 2)",
+    "camp.evaluation.rollouts.x_evaluate_policy__mutmut_102":
+        "`Pool(None)` for `Pool(num_envs)`: a pool of `os.cpu_count()` processes runs the same "
+        "episodes with the same seeds and threads, and the config records `num_envs` itself",
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",

@@ -289,6 +289,11 @@ def test_rollout_video_shows_every_step_and_marks_the_outcome(tmp_path):
     assert not (g > 160 and r < 90)  # mid-episode, not yet solved: no border
 
 
+def _last_bar(err: str) -> str:
+    """The progress bar's final state in the captured stderr (tqdm redraws it after ``\\r``)."""
+    return [line for line in err.replace("\n", "\r").split("\r") if line.strip()][-1].strip()
+
+
 def test_evaluation_records_what_it_ran(monkeypatch, capsys):
     """The config written with the results says what ran: task, seeds, observation mode, env
     arguments, the policy, the process count, wall time, package versions; the progress bar
@@ -304,9 +309,12 @@ def test_evaluation_records_what_it_ran(monkeypatch, capsys):
         "env_kwargs": {"max_episode_steps": 3}, "eval_seeds": [EVAL_SEED_OFFSET + 7, EVAL_SEED_OFFSET + 8],
         "policy": "_HoldStill", "num_envs": 1, "threads_per_env": torch.get_num_threads(),
         "wall_s": 3.1, "versions": versions()}
-    err = capsys.readouterr().err
-    assert f"eval {TASK}: 100%" in err and "2/2 [" in err and ("ep/s" in err or "s/ep" in err)
-    assert "success=0/2" in err
+    bar = _last_bar(capsys.readouterr().err)
+    assert bar.startswith(f"eval {TASK}: 100%") and " 2/2 [" in bar and bar.endswith("success=0/2]")
+    assert "ep/s" in bar or "s/ep" in bar
+    monkeypatch.undo()  # the real clock again
+    evaluate_policy(_HoldStill(), TASK, episodes=1, max_episode_steps=1, progress=False)
+    assert "eval" not in capsys.readouterr().err  # progress=False: no bar
     d = res.to_dict()
     assert d["ci95"] == [0.0, wilson_interval(0, 2)[1]] and d["mean_steps"] == 3.0
     assert d["progress"] == summarize_progress(res.episodes) and "goals_done_final" in d["progress"]
@@ -316,7 +324,15 @@ def test_evaluation_records_what_it_ran(monkeypatch, capsys):
 def test_evaluation_defaults_fifty_episodes_from_seed_zero_with_a_bar(capsys):
     res = evaluate_policy(_HoldStill(), TASK, max_episode_steps=1)
     assert [e.seed for e in res.episodes] == [EVAL_SEED_OFFSET + i for i in range(50)]
-    assert "50/50 [" in capsys.readouterr().err
+    assert " 50/50 [" in _last_bar(capsys.readouterr().err)
+
+
+def test_videos_of_the_first_three_episodes_by_default(tmp_path):
+    res = evaluate_policy(_HoldStill(), TASK, episodes=4, seed=2, max_episode_steps=1,
+                          video_dir=tmp_path, progress=False)
+    names = [f"MemoryT_MultiGoals-v0_seed{EVAL_SEED_OFFSET + 2 + i}.mp4" for i in range(3)]
+    assert [e.video for e in res.episodes] == [str(tmp_path / n) for n in names] + [None]
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
 
 
 def test_one_episode_results():
@@ -362,6 +378,19 @@ class _OnlyReset:
 class _OnlyAct:
     def act(self, obs):
         return obs
+
+
+class _Unpicklable(_HoldStill):
+    def __init__(self):
+        self.act_fn = lambda obs: obs
+
+
+def test_workers_is_the_former_name_of_num_envs():
+    """``workers=2`` asks for two processes as ``num_envs=2`` does (here refused before any
+    starts: a policy that cannot be pickled cannot travel to them)."""
+    for kw in ({"workers": 2}, {"num_envs": 2}, {"num_envs": 2, "workers": 3}):
+        with pytest.raises(ValueError, match="num_envs > 1 sends the policy to 2 processes"):
+            evaluate_policy(_Unpicklable(), TASK, episodes=1, progress=False, **kw)
 
 
 def test_a_policy_needs_reset_and_act():
@@ -422,6 +451,10 @@ def test_only_a_stock_maniskill_task_takes_the_recorded_env_arguments():
                           env_kwargs={"control_mode": "pd_ee_delta_pose"})
     assert res.config["env_kwargs"]["control_mode"] == "pd_ee_delta_pose"
     assert res.episodes[0].steps == 2
+    # another stock task, allowed: its recorded arguments are another task's, not applied
+    res = evaluate_policy(_Recorded("PushCube-v1", recorded, action_dim=8), "PickCube-v1",
+                          episodes=1, max_episode_steps=1, progress=False, allow_other_task=True)
+    assert res.config["env_kwargs"] == {"max_episode_steps": 1}
 
 
 def test_parallel_evaluation_gives_the_serial_results(monkeypatch, capsys, tmp_path):
@@ -440,9 +473,14 @@ def test_parallel_evaluation_gives_the_serial_results(monkeypatch, capsys, tmp_p
     assert type(parallel.config["threads_per_env"]) is int
     assert [e.__dict__ | {"video": None} for e in parallel.episodes] == [
         e.__dict__ | {"video": None} for e in serial.episodes]
-    assert parallel.episodes[0].video.startswith(str(tmp_path / "p"))
+    assert parallel.episodes[0].video == str(tmp_path / "p" / f"MemoryT_MultiGoals-v0_seed{EVAL_SEED_OFFSET}.mp4")
     assert [e.video for e in parallel.episodes[1:]] == [None, None]
-    assert "3/3 [" in capsys.readouterr().err
+    bar = _last_bar(capsys.readouterr().err)
+    assert " 3/3 [" in bar and bar.endswith("success=3/3]")
+    monkeypatch.setattr(rollouts.os, "cpu_count", lambda: 3)  # 3 cores for 2 processes: 1 each
+    res = evaluate_policy(_HoldStill(), TASK, num_envs=2, episodes=2, max_episode_steps=1,
+                          progress=False)
+    assert res.config["threads_per_env"] == 1 and [e.steps for e in res.episodes] == [1, 1]
 
 if __name__ == "__main__":
     record_episodes()
