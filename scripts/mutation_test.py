@@ -215,6 +215,8 @@ EQUIVALENT_KINDS: list[tuple[str, str]] = [
      "equivalent on a CPU-only machine: `device=None` (or no device) is the CPU, where every "
      "tensor here lives; it differs only for CUDA tensors"),
     (r"^\+.*\.astype\(None\)", "equivalent: `astype(None)` is float64, the type it replaces"),
+    (r'^\+\s+success = bool\(info\.get\("is_success", (None)?\)\)$',
+     "equivalent: a missing `is_success` read as None instead of False is False under `bool`"),
     (r"^\+.*\b(valid|m) = .*\.to\(None\)$",
      "equivalent: `.to(None)` keeps the bool mask, and torch promotes a bool mask to the loss's "
      "float32 in the product and in the division, so the loss is the same"),

@@ -258,6 +258,30 @@ def test_rollout_stops_at_the_step_limit_and_needs_a_success_flag():
     assert rollout(_HoldStill(), pusht_tasks.make_env(TASK), seed=0, max_steps=4).steps == 4
 
 
+class _SolvedAtStepTwo(_Counting):
+    """Solved from its second step on, and going on (as a ManiSkill task does after success);
+    it renders a grey frame."""
+
+    render_mode = "rgb_array"
+
+    def step(self, action):
+        obs, r, term, trunc, _ = super().step(action)
+        return obs, r, term, trunc, {"is_success": self.t >= 2}
+
+    def render(self):
+        return np.full((32, 32, 3), 128, np.uint8)
+
+
+def test_a_video_is_green_from_the_step_an_episode_is_solved(tmp_path):
+    import imageio.v2 as imageio
+
+    ep = rollout(_Zero(), _SolvedAtStepTwo(), seed=0, video=tmp_path / "v.mp4", max_steps=4)
+    assert ep.success and ep.success_once and ep.success_at_end and ep.steps == 4
+    frames = np.stack(imageio.mimread(ep.video, memtest=False)).astype(float)
+    green = [bool(f[1, 16, 1] > 160 and f[1, 16, 0] < 100) for f in frames]
+    assert green == [False, False, True, True, True]  # reset, step 1, then solved from step 2
+
+
 def test_rollout_video_shows_every_step_and_marks_the_outcome(tmp_path):
     """The mp4 holds the reset frame and one frame per step; the frames of a solved episode
     get a green border from the step it is solved, a failed episode's last frame a red one."""
@@ -345,6 +369,12 @@ def test_one_episode_results():
     d = EvalResult(TASK, 0.0, (0.0, 1.0), 3.0, [e, e]).to_dict()
     assert d["failures"] == {"repeated_goal": 2} and d["n_episodes"] == 2
     assert EvalResult(TASK, 0.0, (0.0, 1.0), 0.0, []).to_dict()["n_success"] == 0
+
+
+def test_an_evaluation_of_no_episodes_is_empty_not_an_error():
+    res = evaluate_policy(_HoldStill(), TASK, episodes=0, progress=False)
+    assert res.episodes == [] and res.success_rate == 0.0 and res.mean_steps == 0.0
+    assert res.config["eval_seeds"] == [] and res.ci95 == (0.0, 1.0)
 
 
 def test_wilson_interval_edges():
