@@ -260,7 +260,7 @@ def test_rollout_stops_at_the_step_limit_and_needs_a_success_flag():
 
 class _SolvedAtStepTwo(_Counting):
     """Solved from its second step on, and going on (as a ManiSkill task does after success);
-    it renders a grey frame."""
+    it renders a grey frame whose brightness tells the step."""
 
     render_mode = "rgb_array"
 
@@ -269,7 +269,7 @@ class _SolvedAtStepTwo(_Counting):
         return obs, r, term, trunc, {"is_success": self.t >= 2}
 
     def render(self):
-        return np.full((32, 32, 3), 128, np.uint8)
+        return np.full((32, 32, 3), 40 + 30 * self.t, np.uint8)
 
 
 def test_a_video_is_green_from_the_step_an_episode_is_solved(tmp_path):
@@ -280,6 +280,8 @@ def test_a_video_is_green_from_the_step_an_episode_is_solved(tmp_path):
     frames = np.stack(imageio.mimread(ep.video, memtest=False)).astype(float)
     green = [bool(f[1, 16, 1] > 160 and f[1, 16, 0] < 100) for f in frames]
     assert green == [False, False, True, True, True]  # reset, step 1, then solved from step 2
+    inside = frames[:, 8:-8, 8:-8].mean(axis=(1, 2, 3))
+    np.testing.assert_allclose(inside, [40, 70, 100, 130, 160], atol=4)  # each step's own frame
 
 
 def test_rollout_video_shows_every_step_and_marks_the_outcome(tmp_path):
