@@ -130,7 +130,8 @@ def base_xy(ep: StackLegoEpisode) -> np.ndarray:
 
 def up_cos(quat: np.ndarray) -> float:
     """Cosine of the angle between a body's z axis and the world's (quaternion ``(w, x, y, z)``)."""
-    w, x, y, z = np.asarray(quat, dtype=np.float64) / np.linalg.norm(quat)
+    q = np.asarray(quat, dtype=np.float64)  # the norm too in float64, for a float32 pose
+    w, x, y, z = q / np.linalg.norm(q)
     return float(1 - 2 * (x * x + y * y))
 
 

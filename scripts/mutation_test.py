@@ -194,6 +194,10 @@ EQUIVALENT: dict[str, str] = {
     "camp.evaluation.rollouts.x_evaluate_policy__mutmut_102":
         "`Pool(None)` for `Pool(num_envs)`: a pool of `os.cpu_count()` processes runs the same "
         "episodes with the same seeds and threads, and the config records `num_envs` itself",
+    "memory_manip.probe_insert.x_update_status__mutmut_17":
+        "`bottom <= ENTERED_BOTTOM` for `<`: no float64 peg height z gives `z - 0.05` exactly "
+        "`0.06 - 0.01` (that sum needs a bit z's binade does not have), so the two agree on "
+        "every position",
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",
@@ -224,6 +228,9 @@ EQUIVALENT_KINDS: list[tuple[str, str]] = [
      "equivalent: upper-case einsum subscripts are other letters, renamed consistently"),
     (r"^\+\s+(b = np\.asarray\(block_pos, (dtype=None)?\)|for c in np\.asarray\(cover_pos, (dtype=None)?\))",
      "equivalent: the positions are float arrays (the simulator's), which numpy keeps as they are"),
+    (r"^\+\s+p = np\.asarray\(peg_pos, (dtype=None)?\)$",
+     "equivalent: the peg position is only compared after subtracting a float64 hole centre, "
+     "which promotes any input (int, float32) to float64"),
 ]
 
 STATUS = {1: "killed", 3: "killed", 0: "survived", 5: "no tests", 33: "no tests", 36: "timeout",

@@ -367,3 +367,60 @@ def test_success_thresholds_are_strict():
     rim = block[2] + UB.BLOCK_HALF + 0.01
     assert UB.block_visible(block, [[0.0, 0.0, rim]]) and not UB.block_visible(block, [[0.0, 0.0, rim - EPS]])
     assert UB.cover_xy(ub, 1).tolist() == [0.0, 0.0]
+
+
+def _z_with_bottom(b):
+    """A peg centre height whose ``peg_bottom`` is exactly ``b`` (ulp by ulp from the nearest)."""
+    z0 = b + PI.PEG_HALF[2]
+    for i in range(4096):
+        for z in (z0 + i * np.spacing(z0), z0 - i * np.spacing(z0)):
+            if PI.peg_bottom([0.0, 0.0, z]) == b:
+                return z
+    raise AssertionError(f"no float height with peg_bottom == {b}")
+
+
+def test_block_swap_and_probe_insert_thresholds_are_strict():
+    """Exactly on a tolerance is outside it: a cube exactly 25 mm from its target place or
+    exactly 1 cm above resting height is not placed; a peg exactly on a hole's edge is over no
+    hole; a peg end exactly at the inserted, entered or left height has not crossed it."""
+    bs = BS.BlockSwapEpisode(slots=((0.0, 0.0), (0.0, 0.1), (0.0, -0.1)), red_on_a=1)
+    red_at, blue_at = bs.slot_xy(1), bs.slot_xy(0)  # each on the other's start
+    assert BS.target_slot(bs, "red") == 1 and BS.target_slot(bs, "blue") == 0
+    w, rest = BS.RELEASED_WIDTH, BS.CUBE_HALF
+
+    def placed(red_dx, red_z):
+        return BS.is_success([red_at[0] + red_dx, red_at[1], red_z], [*blue_at, rest], w, bs)
+
+    assert placed(0.0, rest) and placed(BS.PLACE_TOL - EPS, rest)
+    assert np.linalg.norm([BS.PLACE_TOL, 0.0]) == BS.PLACE_TOL and not placed(BS.PLACE_TOL, rest)
+    high = rest + 0.01
+    assert placed(0.0, high - EPS) and not placed(0.0, high)
+
+    pi = PI.ProbeInsertEpisode(fixture_x=0.0, fixture_y=0.0, peg_x=0.0, peg_y=-0.15, deep=1)
+    assert PI.hole_xy(pi, 1).tolist() == [0.0, 0.0]
+    z = _z_with_bottom(PI.INSERTED_BOTTOM)
+    assert PI.hole_under_peg(pi, [PI.HOLE_HALF - EPS, 0.0, z]) == 1
+    assert PI.hole_under_peg(pi, [PI.HOLE_HALF, 0.0, z]) == -1
+    assert PI.hole_under_peg(pi, [0.0, PI.HOLE_HALF, z]) == -1
+    assert not PI.is_success(pi, [0.0, 0.0, z]) and PI.is_success(pi, [0.0, 0.0, z - EPS])
+    untouched = np.zeros(3, np.int64)  # (no float height puts the end exactly at ENTERED_BOTTOM)
+    z = PI.ENTERED_BOTTOM + PI.PEG_HALF[2]
+    assert PI.update_status(untouched, pi, [0.0, 0.0, z + EPS])[0].tolist() == [0, 0, 0]
+    assert PI.update_status(untouched, pi, [0.0, 0.0, z - EPS])[0].tolist() == [0, PI.PROBED, 0]
+    z = _z_with_bottom(PI.LEFT_BOTTOM)
+    probed = np.array([0, PI.PROBED, 0])
+    assert PI.update_status(probed, pi, [0.0, 0.0, z])[0].tolist() == [0, PI.PROBED, 0]
+    assert PI.update_status(probed, pi, [0.0, 0.0, z + EPS])[0].tolist() == [0, PI.LEFT, 0]
+
+
+def test_up_cos_is_the_tilt_of_the_z_axis_about_any_axis_and_for_any_quaternion_norm():
+    """``up_cos`` is cos(tilt) for a tilt about x or y, ignores the quaternion's norm, and
+    computes in float64 whatever the input's dtype (a float32 pose gives the float64 answer)."""
+    for theta in (0.1, 0.5, 1.2):
+        c, s = np.cos(theta / 2), np.sin(theta / 2)
+        for q in ([c, s, 0.0, 0.0], [c, 0.0, s, 0.0], [c, s / np.sqrt(2), s / np.sqrt(2), 0.0]):
+            assert SL.up_cos(q) == pytest.approx(np.cos(theta), abs=1e-12)
+            assert SL.up_cos(2.5 * np.asarray(q)) == pytest.approx(np.cos(theta), abs=1e-12)
+        assert SL.up_cos([c, 0.0, 0.0, s]) == pytest.approx(1.0)  # a turn about z tilts nothing
+    q32 = np.array([0.9, 0.31, -0.27, 0.11], np.float32)
+    assert SL.up_cos(q32) == SL.up_cos(q32.astype(np.float64))
