@@ -102,7 +102,7 @@ def task_package(task_id: str):
     namespace = task_id.split("/", 1)[0] if "/" in task_id else None
     if namespace in _BACKENDS:
         pkg = importlib.import_module(_BACKENDS[namespace])
-        if task_id not in pkg.TASK_IDS:
+        if task_id not in pkg.TASK_IDS and task_id not in getattr(pkg, "SUPERSEDED_IDS", ()):
             raise ValueError(f"unknown task id {task_id!r}; {pkg.__name__} defines {list(pkg.TASK_IDS)}")
         return pkg
     if _maniskill_registered(task_id):

@@ -21,18 +21,24 @@ from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.0"
 
-#: Registered ids with their entry points and episode limits (steps of 0.1 s). The memory tasks'
-#: limits were set at about 1.3x the longest successful episode of the first experts on seeds
-#: 0..99, to keep episodes (and CPU training cost) short; the current experts' longest are
-#: 189 (Multi-Goals), 177 and 197 (Swap) and 341 (Find-Track) on those seeds (README).
+#: Registered ids with their entry points and episode limits (steps of 0.1 s).
+#: The memory tasks' limits were set at about 1.3x the longest successful episode of the first
+#: experts on seeds 0..99, to keep episodes (and CPU training cost) short; the current experts'
+#: longest are 189 (Multi-Goals), 177 and 197 (Swap) on those seeds (README). Find-Track-v1 has
+#: 600 steps so that its expert's 95th-percentile episode (367) is within two thirds of it.
 _SPECS = {
     "MemoryT/PushT-v0": ("pusht_tasks.push_t:PushTEnv", 300),
     "MemoryT/MultiGoals-v0": ("pusht_tasks.multi_goals:MultiGoalsEnv", 250),
     "MemoryT/SwapDirect-v0": ("pusht_tasks.swap_direct:SwapDirectEnv", 300),
     "MemoryT/SwapShuffle-v0": ("pusht_tasks.swap_shuffle:SwapShuffleEnv", 300),
-    "MemoryT/FindTrack-v0": ("pusht_tasks.find_track:FindTrackEnv", 450),
+    "MemoryT/FindTrack-v1": ("pusht_tasks.find_track:FindTrackEnv", 600),
 }
+#: The current version of each task: what the bench, the tests and the docs use.
 TASK_IDS: tuple[str, ...] = tuple(_SPECS)
+#: Earlier versions, still registered so that the results and checkpoints made with them can be
+#: evaluated again; ``camp.envs`` accepts them, ``camp-cli tasks`` lists only :data:`TASK_IDS`.
+SUPERSEDED_IDS: tuple[str, ...] = ("MemoryT/FindTrack-v0",)
+_SPECS["MemoryT/FindTrack-v0"] = ("pusht_tasks.find_track:FindTrackEnv", 450)
 
 for _tid, (_entry, _steps) in _SPECS.items():
     if _tid not in registry:
@@ -77,4 +83,4 @@ def make_expert(env: gym.Env):
     return _make(env)
 
 
-__all__ = ["TASK_IDS", "make_env", "make_expert"]
+__all__ = ["TASK_IDS", "SUPERSEDED_IDS", "make_env", "make_expert"]

@@ -30,7 +30,7 @@ def _box(x0, y0, x1, y1):
 
 class FindTrackEnv(MemoryTEnv):
     """Push the T to the goal through three identical tracks, two of them blocked
-    (``MemoryT/FindTrack-v0``).
+    (``MemoryT/FindTrack-v1``).
 
     Description
         Push-T dynamics with one T-block. A wall band across the workspace (y in [230, 300])
@@ -68,7 +68,14 @@ class FindTrackEnv(MemoryTEnv):
         Open track ~ U{0, 1, 2}; T centre of gravity x ~ U(140, 372), y ~ U(398, 420), angle ~
         U(-pi, pi); pusher uniform in [40, 472] x [320, 490], clear of the T.
     Version
-        v0: 450 steps (TimeLimit).
+        v1: 600 steps (TimeLimit). v0 (superseded; registered for the results made with it):
+        the same task with 450 steps, in which the expert's 95th-percentile episode (367 steps,
+        both blocked tracks tried first) left a policy a fifth of the limit to recover in.
+    Known limitation
+        The kinematic pusher can squeeze the T through a stop (or a wall) by pushing it hard
+        into it: an upright T driven straight up into a blocked mouth goes through a 4 px stop,
+        and through a 70 px one when tilted (pymunk resolves the overlap towards the far side).
+        The expert enters slowly and does not; a policy could, and would then reach the goal.
     """
 
     def __init__(self, *args, **kwargs):

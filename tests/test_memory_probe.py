@@ -72,7 +72,7 @@ def test_memory_targets_are_the_envs_own_flags(demos_and_model):
 
 
 def test_find_track_and_swap_name_their_memory():
-    env = envs.make_env("MemoryT/FindTrack-v0")
+    env = envs.make_env("MemoryT/FindTrack-v1")
     env.reset(seed=3)
     u = env.unwrapped
     u._tried[:] = [False, True, False]

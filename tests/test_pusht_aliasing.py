@@ -146,7 +146,7 @@ def _assignment(tid, seed):
 
 
 def test_find_track_aliasing():
-    tid = "MemoryT/FindTrack-v0"
+    tid = "MemoryT/FindTrack-v1"
     # history B: the middle track was tried first, was blocked, and the T was pushed back out
     env_b = ex_b = None
     for seed in range(40):

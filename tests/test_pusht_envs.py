@@ -31,7 +31,7 @@ def test_check_env(task_id, mode):
 def test_registered_ids_and_gym_make():
     assert set(pusht_tasks.TASK_IDS) == {"MemoryT/PushT-v0", "MemoryT/MultiGoals-v0",
                                          "MemoryT/SwapDirect-v0", "MemoryT/SwapShuffle-v0",
-                                         "MemoryT/FindTrack-v0"}
+                                         "MemoryT/FindTrack-v1"}
     env = gym.make("MemoryT/MultiGoals-v0", obs_type="pixels")
     obs, _ = env.reset(seed=1)
     assert obs.shape == (96, 96, 3) and obs.dtype == np.uint8
@@ -40,6 +40,28 @@ def test_registered_ids_and_gym_make():
     with pytest.raises(ValueError, match="obs_type"):
         pusht_tasks.make_env("MemoryT/PushT-v0", obs_mode="rgbd")
 
+
+
+@pytest.mark.filterwarnings("ignore::DeprecationWarning")  # gymnasium: "v0 is out of date"
+def test_find_track_v0_is_v1_with_a_shorter_limit():
+    """Find-Track-v1 only lengthens the episode (450 -> 600 steps); v0 stays registered, and
+    reachable through camp.envs, so that its results and checkpoints can be evaluated again."""
+    from camp import envs
+
+    assert "MemoryT/FindTrack-v0" in pusht_tasks.SUPERSEDED_IDS
+    assert "MemoryT/FindTrack-v0" not in pusht_tasks.TASK_IDS
+    assert "MemoryT/FindTrack-v0" not in envs.all_task_ids()
+    assert gym.spec("MemoryT/FindTrack-v0").max_episode_steps == 450
+    assert gym.spec("MemoryT/FindTrack-v1").max_episode_steps == 600
+    old, new = envs.make_env("MemoryT/FindTrack-v0"), envs.make_env("MemoryT/FindTrack-v1")
+    rng = np.random.default_rng(0)
+    a, _ = old.reset(seed=3)
+    b, _ = new.reset(seed=3)
+    for _ in range(30):
+        assert np.array_equal(a, b)
+        action = rng.uniform(0, 512, size=2)
+        a, *_ = old.step(action)
+        b, *_ = new.step(action)
 
 def _rollout(task_id, mode, seed, n=40):
     env = pusht_tasks.make_env(task_id, obs_mode=mode)
@@ -161,7 +183,7 @@ def test_pixels_show_the_scene(task_id):
 
 def test_state_obs_layouts():
     sizes = {"MemoryT/PushT-v0": 5, "MemoryT/MultiGoals-v0": 5, "MemoryT/SwapDirect-v0": 8,
-             "MemoryT/SwapShuffle-v0": 8, "MemoryT/FindTrack-v0": 5}
+             "MemoryT/SwapShuffle-v0": 8, "MemoryT/FindTrack-v1": 5}
     for tid, n in sizes.items():
         obs, _ = pusht_tasks.make_env(tid).reset(seed=0)
         assert obs.shape == (n,) and obs.dtype == np.float64

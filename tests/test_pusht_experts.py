@@ -14,7 +14,7 @@ CASES = [
     ("MemoryT/MultiGoals-v0", range(4), 4),
     ("MemoryT/SwapDirect-v0", range(4), 4),
     ("MemoryT/SwapShuffle-v0", range(4), 4),
-    ("MemoryT/FindTrack-v0", range(4), 4),
+    ("MemoryT/FindTrack-v1", range(4), 4),
     ("MemoryT/PushT-v0", range(8), 5),
 ]
 
@@ -87,7 +87,7 @@ def test_find_track_fails_visibly_and_never_retries():
                 if t and i not in tried_at:
                     tried_at[i] = u._elapsed
 
-        env, expert, info = _episode("MemoryT/FindTrack-v0", s, rec)
+        env, expert, info = _episode("MemoryT/FindTrack-v1", s, rec)
         assert info["failure"] is None
         p = env.unwrapped.privileged_info()
         if expert.order[0] != p["open_track"] and info["is_success"]:
@@ -111,7 +111,7 @@ def test_an_expert_reused_across_episodes_acts_as_a_fresh_one():
     steps instead of 209 and seed 10 failed, which a fresh expert solves in 121.)"""
     from camp.evaluation.demos import run_episode
 
-    task = "MemoryT/FindTrack-v0"
+    task = "MemoryT/FindTrack-v1"
     env = pusht_tasks.make_env(task, obs_mode="keypoints")
     expert = pusht_tasks.make_expert(env)
     run_episode(env, expert, 4)  # finds tracks 0 and 1 blocked
@@ -261,5 +261,5 @@ def test_find_track_expert_does_not_freeze_behind_its_contact(seed):
         longest = max(longest, held)
 
     # seeded as benchmarks/expert_quality.py seeds it (the track order is the expert's choice)
-    info = _episode("MemoryT/FindTrack-v0", seed, record, expert_seed=seed)[2]
+    info = _episode("MemoryT/FindTrack-v1", seed, record, expert_seed=seed)[2]
     assert info["is_success"] and longest < 20, longest

@@ -189,7 +189,7 @@ def _mouth_cog(track: int, dx: float = 0.0, top_above_band_bottom: float = 0.5) 
 
 
 def _find_track(seed=0):
-    env = pusht_tasks.make_env("MemoryT/FindTrack-v0")
+    env = pusht_tasks.make_env("MemoryT/FindTrack-v1")
     env.reset(seed=seed)
     return env
 
@@ -282,7 +282,7 @@ def test_pusht_success_is_the_coverage_threshold(lo, hi, success):
 # ------------------------------------------------------------------------------ boundaries
 def test_progress_starts_as_three_unset_flags_at_every_reset():
     for task_id, keys in (("MemoryT/MultiGoals-v0", ("done", "left")),
-                          ("MemoryT/FindTrack-v0", ("tried", "left"))):
+                          ("MemoryT/FindTrack-v1", ("tried", "left"))):
         env = pusht_tasks.make_env(task_id)
         env.reset(seed=0)
         if task_id.endswith("MultiGoals-v0"):

@@ -33,7 +33,7 @@ from camp.policies import check_methods, make_policy, method_params
 
 SUITES: dict[str, list[str]] = {
     "memory-t": ["MemoryT/PushT-v0", "MemoryT/MultiGoals-v0", "MemoryT/SwapDirect-v0",
-                 "MemoryT/SwapShuffle-v0", "MemoryT/FindTrack-v0"],
+                 "MemoryT/SwapShuffle-v0", "MemoryT/FindTrack-v1"],
     # maniskill_tasks.TASK_IDS, spelled out: importing SAPIEN to list them would slow every bench
     "memory-manip": ["MemoryManip/FindSoda-v1", "MemoryManip/OpenDoor-v1", "MemoryManip/BlockSwap-v1",
                      "MemoryManip/UncoverBlocks-v1", "MemoryManip/ButtonLightbulb-v1",
@@ -73,7 +73,8 @@ PAPER_RESULTS: dict[str, dict[str, float]] = {
                               "camp-finetune": 46.0},
     "MemoryT/SwapDirect-v0": {"dp": 74.0, "camp": 94.0},
     "MemoryT/SwapShuffle-v0": {"dp": 48.0, "camp": 92.0},
-    "MemoryT/FindTrack-v0": {"dp": 62.0, "camp": 90.0},
+    "MemoryT/FindTrack-v1": {"dp": 62.0, "camp": 90.0},
+    "MemoryT/FindTrack-v0": {"dp": 62.0, "camp": 90.0},  # the superseded version's results
     # Table 2 (Memory-Manip-Bench; the paper's policies see images): averages ACT 17.1, DP 40.9, CAMP 64.3
     "MemoryManip/BlockSwap-v1": {"act": 0.0, "dp": 18.0, "camp": 86.0},
     "MemoryManip/ButtonLightbulb-v1": {"act": 26.0, "dp": 6.0, "camp": 36.0},

@@ -392,6 +392,7 @@ def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
 #: task -> (changes of the hidden flags after which the policy takes over, what that moment is)
 HANDOVER_POINTS = {
     "MemoryT/MultiGoals-v0": (2, "the second region just done: only the third is right"),
+    "MemoryT/FindTrack-v1": (1, "the first track just tried: retrying it fails"),
     "MemoryT/FindTrack-v0": (1, "the first track just tried: retrying it fails"),
 }
 
