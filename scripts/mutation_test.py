@@ -133,7 +133,12 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_rows_do_not_leak_and_episode_start_resets", "test_noise_key_tells_episodes_apart",
             "test_observe_teacher_forces_the_memory", "test_stochastic_predict_differs",
             "test_save_load_round_trip", "test_the_memory_code_conditions_the_head",
-            "test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it")]
+            "test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it",
+            "test_a_rollout_policy_threads_its_state_through_predict",
+            "test_observe_takes_the_envs_float64_actions", "test_a_stochastic_rollout_policy_samples",
+            "test_memoryless_camp_is_the_diffusion_policy", "test_schedules",
+            "test_no_pretraining_steps_no_pretraining", "test_run_folder_metrics",
+            "test_the_deterministic_noise_is_pinned")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
 }
@@ -198,6 +203,23 @@ EQUIVALENT: dict[str, str] = {
         "`bottom <= ENTERED_BOTTOM` for `<`: no float64 peg height z gives `z - 0.05` exactly "
         "`0.06 - 0.01` (that sum needs a bit z's binade does not have), so the two agree on "
         "every position",
+    **{f"camp.policies.dp.policy.xǁDiffusionEstimatorǁ_train__mutmut_{i}":
+       "an argument of DP's `train_head` call (`frozen_steps`, `memory_lr_scale`, `stage`) "
+       "changed or dropped: DP's trainers (`HeadTrainer`, PTP's) have no memory to freeze or "
+       "scale, so only CAMP's `MemoryTrainer` reads the first two, and `stage` only names the "
+       "progress bar"
+       for i in (5, 6, 7, 9, 10, 11, 12, 13)},
+    **{f"camp.policies.camp.policy.xǁCAMPǁ_train__mutmut_{i}":
+       "`frozen_steps`, `memory_lr_scale` or `stage` of the memoryless CAMP's `train_head` call "
+       "changed or dropped: `MemoryTrainer` reads them only for a memory (its `_before_head` "
+       "returns and its `_batch` defers to DP's without one), and `stage` names the progress "
+       "bar (`test_memoryless_camp_is_the_diffusion_policy` checks it trains DP's weights)"
+       for i in (7, 8, 9, 11, 12, 13, 14, 15, 16, 17)},
+    "camp.base.xǁBasePolicyǁ_executed__mutmut_11":
+        "`reshape(n, -2)`: numpy takes any negative size as the one to infer, like -1",
+    "camp.policies.dp.policy.x__seed_for__mutmut_22":
+        "`generate_state(2, ..)[0]` for `generate_state(1, ..)[0]`: a SeedSequence's first "
+        "word is the same however many it generates",
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",

@@ -163,6 +163,56 @@ def test_noise_key_tells_episodes_apart(fitted):
     np.testing.assert_allclose(a[0], runs[12][0][0], atol=1e-6)
 
 
+def test_a_rollout_policy_threads_its_state_through_predict(fitted, data):
+    """``RolloutPolicy`` is ``predict`` with the returned state passed back, its noise keyed by
+    the episode's seed: over an episode its actions equal that loop's. (A wrapper that started
+    a fresh state at every step would forget the memory and replay the first chunk.)"""
+    obs = data[0].obs["state"][:12]
+    pol = fitted.as_policy()
+    for seed in (None, 5):
+        pol.reset(seed=seed)
+        got = np.stack([pol.act({"state": o}) for o in obs])
+        state = None
+        if seed is not None:
+            state = fitted.initial_state(1)
+            state["noise_key"][:] = seed
+        want = []
+        for o in obs:
+            a, state = fitted.predict({"state": o}, state)
+            want.append(a)
+        np.testing.assert_array_equal(got, np.stack(want))
+        assert pol.state["t"][0] == len(obs) and pol.state["noise_key"][0] == (seed or 0)
+
+
+def test_observe_takes_the_envs_float64_actions(fitted, data):
+    """Envs act in float64 (Memory-T's experts do) and datasets store float32: ``observe`` takes
+    either and teacher-forces the memory with the float32 value, as training saw it."""
+    ep = data[0]
+    rng = np.random.default_rng(0)
+    raw = ep.actions[:10].astype(np.float64) + rng.uniform(-1e-3, 1e-3, ep.actions[:10].shape)
+    states = []
+    for actions in (raw, raw.astype(np.float32)):
+        state = None
+        for t in range(len(actions)):
+            state = fitted.observe({"state": ep.obs["state"][t]}, actions[t], state)
+        states.append(state)
+    for k in states[0]:
+        np.testing.assert_array_equal(states[0][k], states[1][k])
+
+
+def test_a_stochastic_rollout_policy_samples(fitted):
+    """``as_policy(deterministic=False)`` samples: the same episode seed does not replay the same
+    chunk (the deterministic policy's does, see test_noise_key_tells_episodes_apart)."""
+    obs = cue_observations(1)[0]
+    pol = fitted.as_policy(deterministic=False)
+    acts = []
+    for _ in range(2):
+        pol.reset(seed=3)
+        acts.append(pol.act({"state": obs}))
+    assert not np.allclose(acts[0], acts[1])
+    assert fitted.initial_state()["t"].shape == (1,)  # one row unless asked for more
+
+
 def test_observe_teacher_forces_the_memory(fitted, data):
     """``observe`` advances the memory with the executed action (not the policy's own), exactly
     as the training forward sees a demonstration, and the next ``predict`` plans afresh."""
@@ -276,17 +326,37 @@ def _lstm(state):
 
 @pytest.mark.parametrize("schedule", ["staged", "joint", "freeze", "finetune"])
 def test_schedules(data, schedule):
-    est = CAMP(seed=0, schedule=schedule, **FAST)
+    """Each schedule's stages, step by step (``log_every=1``): pretraining except for `joint`;
+    the memory frozen for the warm-up's steps (`staged`), all steps (`freeze`) or none; its
+    learning rate ``alpha * lr`` except for `joint` (``lr``: the memory learns with the head)."""
+    est = CAMP(seed=0, schedule=schedule, alpha=0.25, log_every=1, **FAST)
     est.fit(data)
-    stages = [r["stage"] for r in est.history_["metrics"]]
-    assert ("pretrain" in stages) == (schedule != "joint")
-    frozen = [r["train/frozen"] for r in est.history_["metrics"] if "train/frozen" in r]
-    if schedule == "freeze":
-        assert all(f == 1.0 for f in frozen)
-    elif schedule in ("joint", "finetune"):
-        assert all(f == 0.0 for f in frozen)
-    else:
-        assert frozen[0] == 1.0 and frozen[-1] == 0.0
+    rows = est.history_["metrics"]
+    stages = [r["stage"] for r in rows]
+    assert stages.count("pretrain") == (0 if schedule == "joint" else 30 + 1)  # + dataset loss
+    frozen = [r["train/frozen"] for r in rows if "train/frozen" in r]
+    assert frozen == {"staged": [1.0] * 20 + [0.0] * 20, "freeze": [1.0] * 40,
+                      "joint": [0.0] * 40, "finetune": [0.0] * 40}[schedule]
+    head = [r for r in rows if "train/lr" in r]
+    assert len(head) == 40
+    scale = 1.0 if schedule == "joint" else 0.25
+    for r in head:
+        assert r["train/lr_memory"] == pytest.approx(scale * r["train/lr"], rel=1e-6)
+    summary = next(r for r in rows if r["stage"] == "summary")
+    assert ("summary/rec_loss_before_finetune" in summary) == (schedule != "joint")
+    assert ("summary/pretrain_final_loss_rec" in summary) == (schedule != "joint")
+    assert "summary/rec_loss_after_training" in summary
+
+
+def test_no_pretraining_steps_no_pretraining(data):
+    """``pretrain_steps=0`` skips the pretraining stage (nothing logged, no pretrained loss);
+    one step runs one."""
+    for n in (0, 1):
+        est = CAMP(seed=0, **{**FAST, "pretrain_steps": n, "log_every": 1}).fit(data)
+        rows = est.history_["metrics"]
+        assert sum(r["stage"] == "pretrain" and "pretrain/loss_rec" in r for r in rows) == n
+        summary = next(r for r in rows if r["stage"] == "summary")
+        assert ("summary/pretrain_final_loss_rec" in summary) == (n > 0)
 
 
 def test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it(data):
@@ -299,6 +369,26 @@ def test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it(data):
     for k in pre:
         assert torch.equal(pre[k], frz[k]), k
     assert any(not torch.equal(pre[k], stg[k]) for k in pre)
+
+
+def test_memoryless_camp_is_the_diffusion_policy(data):
+    """``CAMP(use_memory=False)`` is the paper's memoryless baseline: with DP's observation
+    horizon it trains the same weights as ``DiffusionPolicy`` and acts the same."""
+    a = CAMP(seed=0, use_memory=False, **FAST).fit(data)
+    b = DiffusionPolicy(seed=0, n_obs_steps=1, **FAST).fit(data)
+    assert a.model_.memory is None
+    sa, sb = a.model_.state_dict(), b.model_.state_dict()
+    assert set(sb) <= set(sa)
+    for k, v in sb.items():
+        assert torch.equal(sa[k], v), k
+    acts = []
+    for est in (a, b):
+        pol = est.as_policy()
+        pol.reset(seed=4)
+        acts.append(np.stack([pol.act({"state": o}) for o in cue_observations(1)[:6]]))
+    np.testing.assert_array_equal(acts[0], acts[1])
+    assert a.history_["metrics"][-1]["step"] == 40 and "pretrain" not in {
+        r["stage"] for r in a.history_["metrics"]}
 
 
 @pytest.mark.parametrize("over", [{"recon_target": "dft"}, {"recon_target": "raw"},
@@ -351,3 +441,22 @@ def test_the_memory_code_conditions_the_head(fitted):
     assert code_a != code_b
     assert not np.allclose(act_a, act_b, atol=1e-4)
     np.testing.assert_array_equal(fitted.predict(obs, state_a)[0], act_a)
+
+
+def test_the_deterministic_noise_is_pinned():
+    """A deterministic policy's initial diffusion noise is seeded from (model seed, step,
+    episode key, candidate) by ``_seed_for``: every committed success rate of a sampling policy
+    is reproducible only while that derivation stays as it is, so its values are pinned here.
+    Key 0 and candidate 0 add nothing to the entropy (what checkpoints from before the episode
+    key saw), the model seed counts modulo 2**32, and the result fits a torch seed."""
+    from camp.policies.dp.policy import _seed_for
+
+    pinned = {(0, 0, 0, 0): 6569863346532939776, (0, 1, 0, 0): 5836529245451711488,
+              (1, 0, 0, 0): 7434755675892715520, (2 ** 32 + 5, 3, 0, 0): 8065153966420768768,
+              (5, 3, 0, 0): 8065153966420768768, (0, 0, 7, 0): 7085766310014909440,
+              (0, 0, 0, 1): 7591503575448616960, (3, 5, 1000016, 2): 668497821484577536,
+              (0, 7, -1, 0): 8880126620114271232}
+    for args, value in pinned.items():
+        assert _seed_for(*args) == value, args
+    assert _seed_for(0, 0) == int(np.random.SeedSequence([0, 0]).generate_state(1, np.uint64)[0]
+                                  % (2 ** 63 - 1))

@@ -158,9 +158,12 @@ class MemoryTrainer(HeadTrainer):
         for p in self.net.readout_parameters():
             p.requires_grad_(False)
         groups = super()._param_groups(memory_lr_scale)
+        self._memory_group = None
         if self.net.memory is not None:
-            groups.append({"params": self.net.memory_parameters(),
-                           "lr": self.cfg["lr"] * memory_lr_scale})
+            # the optimizer keeps this dict as its group, so its "lr" is the live learning rate
+            self._memory_group = {"params": self.net.memory_parameters(),
+                                  "lr": self.cfg["lr"] * memory_lr_scale}
+            groups.append(self._memory_group)
         return groups
 
     def _before_head(self, saved: dict[str, Any] | None, start: int, frozen_steps: int,
@@ -216,6 +219,8 @@ class MemoryTrainer(HeadTrainer):
         return {"train/loss_vq": batch.loss.item()}
 
     def _log_extra(self, metrics: dict[str, float]) -> None:
+        if getattr(self, "_memory_group", None) is not None:
+            metrics["train/lr_memory"] = float(self._memory_group["lr"])
         if self.codes_seen:
             seen = torch.cat(self.codes_seen)
             metrics["train/perplexity"] = perplexity(seen, self.net.vq.num_codes)
