@@ -248,3 +248,59 @@ def test_data_scaling_run_writes_the_curve_and_resumes(tmp_path, capsys):
     run_bench(cfg, progress=False)
     log = capsys.readouterr().out
     assert log.count("evaluation exists") == 2 and "training" not in log
+
+
+def _collect_counted(demos, calls, started=None):
+    """Collect 2 real Push-T demonstrations into ``demos`` by way of ``_collect_once``,
+    appending this process's pid to ``calls`` for each collection it runs itself."""
+    import os
+
+    from camp.evaluation import bench
+    from camp.evaluation.demos import collect_demonstrations
+
+    def collect(path):
+        with open(calls, "a") as f:
+            f.write(f"{os.getpid()}\n")
+        if started is not None:
+            started.set()
+        collect_demonstrations("MemoryT/PushT-v0", 2, 0, path, obs_mode="keypoints",
+                               progress=False)
+
+    bench._collect_once(demos, collect, "test", poll_s=0.05)
+
+
+def test_workers_of_one_machine_collect_shared_demos_once(tmp_path):
+    """Two workers needing the same demonstrations: one collects, the other waits for its file
+    (they used to collect the same file twice). A marker left by a dead worker or written by
+    another machine does not make a worker wait."""
+    import multiprocessing as mp
+    import os
+    import socket
+
+    from camp.data import load_dataset
+
+    ctx = mp.get_context("fork")
+    demos, calls = tmp_path / "demos" / "d.h5", tmp_path / "calls.txt"
+    started = ctx.Event()
+    first = ctx.Process(target=_collect_counted, args=(demos, calls, started))
+    first.start()
+    assert started.wait(60)
+    second = ctx.Process(target=_collect_counted, args=(demos, calls))
+    second.start()
+    for p in (first, second):
+        p.join(120)
+        assert p.exitcode == 0
+    assert calls.read_text().split() == [str(first.pid)]
+    assert len(load_dataset(demos)) == 2
+    assert not demos.with_name(".d.collecting").exists()
+    # a dead worker's marker, then another machine's: this process collects
+    dead = ctx.Process(target=os.getpid)
+    dead.start()
+    dead.join()
+    for owner in (f"{socket.gethostname()}:{dead.pid}", "elsewhere:1"):
+        for p in demos.parent.iterdir():
+            p.unlink()
+        demos.with_name(".d.collecting").write_text(owner)
+        _collect_counted(demos, calls)
+        assert calls.read_text().split()[-1] == str(os.getpid())
+        assert len(load_dataset(demos)) == 2

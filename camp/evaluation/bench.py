@@ -11,9 +11,11 @@ Several workers. The (task, method, seed) jobs are independent: ``shard=(i, n)``
 ``j`` with ``j % n == i`` of the grid (in its order), so ``n`` workers, on one machine or on
 several sharing the run folder, split the grid between them; ``run_sharded`` starts ``n`` local
 workers and writes the table when they are done, and ``table_only`` writes it from whatever the
-workers wrote so far. Demonstrations a task's jobs share are collected by every worker that
-needs them and does not find them (collection is deterministic) into a file of its own, moved into
-place whole, so that no worker reads a half-written file.
+workers wrote so far. Demonstrations a task's jobs share are collected once per machine: the
+first worker that needs them leaves a marker with its host and pid, the others on that host wait
+for the file while that process lives; a worker on another machine collects them itself
+(collection is deterministic). Each collects into a file of its own, moved into place whole, so
+that no worker reads a half-written file.
 """
 
 from __future__ import annotations
@@ -227,10 +229,9 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
             if json_path_for(demos).exists():
                 _log(f"{task}: demonstrations exist ({demos})")
             else:
-                _log(f"{task}: collecting {n_demos} demonstrations")
-                _collect_whole(demos, lambda path: collect_demonstrations(
+                _collect_once(demos, lambda path: collect_demonstrations(
                     task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
-                    action_noise=cfg.action_noise))
+                    action_noise=cfg.action_noise), f"{task}: {n_demos} demonstrations")
             demo_seeds[(n_demos, task)] = [ep.seed for ep in load_dataset(demos)]
         name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
         model_dir = out / "models" / name
@@ -285,6 +286,65 @@ def _collect_whole(demos: Path, collect: Any) -> None:
     collect(tmp)
     os.replace(tmp, demos)
     os.replace(json_path_for(tmp), json_path_for(demos))
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: it exists
+        return True
+    return True
+
+
+def _collect_once(demos: Path, collect: Any, what: str, poll_s: float = 5.0) -> None:
+    """Collect ``demos`` unless another worker on this machine is collecting them: then wait
+    for its file (and collect them here if that worker dies first). A worker on another machine
+    sharing the folder cannot be watched, so its marker does not stop this one."""
+    import os
+    import socket
+
+    host = socket.gethostname()
+    marker = demos.with_name(f".{demos.stem}.collecting")
+    demos.parent.mkdir(parents=True, exist_ok=True)
+    waited = False
+    while not json_path_for(demos).exists():
+        try:
+            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                owner_host, owner_pid = marker.read_text().split(":")
+                owner_pid = int(owner_pid)
+            except (OSError, ValueError):  # being written, or just removed: look again
+                time.sleep(0.1)
+                continue
+            if owner_host != host:
+                break  # cannot tell whether it lives: collect here as well
+            if not _alive(owner_pid):
+                marker.unlink(missing_ok=True)  # left by a worker that died
+                continue
+            if not waited:
+                _log(f"{what}: worker {owner_pid} is collecting them; waiting for {demos.name}")
+                waited = True
+            time.sleep(poll_s)
+            continue
+        with os.fdopen(fd, "w") as f:
+            f.write(f"{host}:{os.getpid()}")
+        try:
+            if not json_path_for(demos).exists():  # finished between the check and the marker
+                _log(f"{what}: collecting")
+                _collect_whole(demos, collect)
+        finally:
+            marker.unlink(missing_ok=True)
+        return
+    if not json_path_for(demos).exists():
+        _log(f"{what}: collecting (a worker of another machine is at it too)")
+        _collect_whole(demos, collect)
+    else:
+        _log(f"{what}: collected by another worker ({demos})")
 
 
 def command_args(cfg: BenchConfig) -> list[str]:
