@@ -138,7 +138,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_observe_takes_the_envs_float64_actions", "test_a_stochastic_rollout_policy_samples",
             "test_memoryless_camp_is_the_diffusion_policy", "test_schedules",
             "test_no_pretraining_steps_no_pretraining", "test_run_folder_metrics",
-            "test_the_deterministic_noise_is_pinned")]
+            "test_the_deterministic_noise_is_pinned", "test_episode_start_takes_any_array_of_flags")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
 }
@@ -217,6 +217,23 @@ EQUIVALENT: dict[str, str] = {
        for i in (7, 8, 9, 11, 12, 13, 14, 15, 16, 17)},
     "camp.base.xǁBasePolicyǁ_executed__mutmut_11":
         "`reshape(n, -2)`: numpy takes any negative size as the one to infer, like -1",
+    **{f"camp.base.xǁBasePolicyǁ_start__mutmut_{i}":
+       "the reset mask of a call without a state (`None` or a 0-d True for `ones(n)`): that "
+       "state is `initial_state(n)` already, so resetting any of its rows to a fresh state "
+       "changes nothing"
+       for i in (4, 5)},
+    "camp.base.xǁBasePolicyǁ_start__mutmut_13":
+        "`if episode_start is None and False`: the other branch turns None into "
+        "`np.asarray(None, bool)`, which is False, broadcast to n rows: no row is reset either "
+        "way",
+    "camp.base.xǁBasePolicyǁ_start__mutmut_15":
+        "`np.zeros(None, bool)` for `np.zeros(n, bool)`: a 0-d False mask selects no row, as "
+        "n Falses do",
+    "camp.base.xǁBasePolicyǁ_start__mutmut_30":
+        "`reshape(-2)`: numpy takes any negative size as the one to infer, like -1",
+    "camp.policies.dp.policy.xǁDiffusionEstimatorǁinitial_state__mutmut_35":
+        "`n_obs_steps >= 1` for `> 1`: a one-step policy's state gets an observation history "
+        "that `_advance` reads only when `n_obs_steps > 1`",
     "camp.policies.dp.policy.x__seed_for__mutmut_22":
         "`generate_state(2, ..)[0]` for `generate_state(1, ..)[0]`: a SeedSequence's first "
         "word is the same however many it generates",

@@ -144,6 +144,26 @@ def test_rows_do_not_leak_and_episode_start_resets(fitted):
     np.testing.assert_allclose(first, a_pos, atol=1e-6)
 
 
+def test_episode_start_takes_any_array_of_flags(fitted):
+    """``episode_start`` as a vector env gives it -- a list of 0/1, a column of bools, one flag
+    for every row -- resets exactly the flagged rows; a state of another batch is refused."""
+    obs = np.stack([cue_observations(1)[0], cue_observations(-1)[0]])
+    _, state = fitted.predict({"state": obs})
+    _, state = fitted.predict({"state": obs}, state)
+    assert state["t"].tolist() == [2, 2]
+    for flags, t in (([0, 1], [3, 1]), (np.array([[True], [False]]), [1, 3]), (True, [1, 1]),
+                     (None, [3, 3])):
+        _, after = fitted.predict({"state": obs}, state, episode_start=flags)
+        assert after["t"].tolist() == t, flags
+        for i in [i for i, t_ in enumerate(t) if t_ == 1]:  # a reset row's memory starts again: the same as a fresh row's
+            _, one = fitted.predict({"state": obs[i:i + 1]})
+            np.testing.assert_allclose(after["h"][i], one["h"][0], atol=1e-6)
+    for k in ("t", "queue_len", "noise_key"):  # a float key would round seeds above 2**53
+        assert state[k].dtype == np.int64, k
+    with pytest.raises(ValueError, match="state holds 2 rows, the observation 1"):
+        fitted.predict({"state": obs[0]}, state)
+
+
 def test_noise_key_tells_episodes_apart(fitted):
     """Deterministic noise is keyed by the episode: the same seed replays, another key draws
     other chunks (else every evaluation episode would make the same multimodal choice)."""
@@ -376,7 +396,7 @@ def test_memoryless_camp_is_the_diffusion_policy(data):
     horizon it trains the same weights as ``DiffusionPolicy`` and acts the same."""
     a = CAMP(seed=0, use_memory=False, **FAST).fit(data)
     b = DiffusionPolicy(seed=0, n_obs_steps=1, **FAST).fit(data)
-    assert a.model_.memory is None
+    assert a.model_.memory is None and b.initial_state()["t"].shape == (1,)
     sa, sb = a.model_.state_dict(), b.model_.state_dict()
     assert set(sb) <= set(sa)
     for k, v in sb.items():
