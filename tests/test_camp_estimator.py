@@ -480,3 +480,26 @@ def test_the_deterministic_noise_is_pinned():
         assert _seed_for(*args) == value, args
     assert _seed_for(0, 0) == int(np.random.SeedSequence([0, 0]).generate_state(1, np.uint64)[0]
                                   % (2 ** 63 - 1))
+
+
+def test_sampling_noise_is_the_policys_own(fitted, tmp_path):
+    """The initial noise of step ``t`` of episode ``key`` is ``randn`` seeded by
+    ``_seed_for(seed, t, key)`` (deterministic), or drawn from the policy's own generator
+    (stochastic, seeded by its seed at load): torch's global RNG, which other code draws from,
+    changes neither."""
+    from camp.policies.dp.policy import _seed_for
+
+    shape = (fitted.model_.head.horizon, fitted.spec_["action_dim"])
+    noise = fitted._noise(np.arange(2), np.array([3, 5]), np.array([7, 0]), True)
+    for r, (t, key) in enumerate(((3, 7), (5, 0))):
+        want = torch.randn(shape, generator=torch.Generator().manual_seed(
+            _seed_for(fitted.seed, t, key)))
+        torch.testing.assert_close(noise[r], want, atol=0, rtol=0)
+    path = fitted.save(tmp_path / "p")
+    obs = cue_observations(1)[0]
+    draws = []
+    for global_seed in (0, 1):
+        loaded = CAMP.load(path)
+        torch.manual_seed(global_seed)
+        draws.append(loaded.predict({"state": obs}, deterministic=False)[0])
+    np.testing.assert_array_equal(draws[0], draws[1])
