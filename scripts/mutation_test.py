@@ -16,6 +16,7 @@ Not part of CI (it takes a while): run it by hand, one group at a time, at low p
     nice -n 15 python scripts/mutation_test.py                 # every group
     nice -n 15 python scripts/mutation_test.py --group memory_t_rules
     python scripts/mutation_test.py --report-only              # rewrite the report from the runs
+    python scripts/mutation_test.py --group estimator --retest --gaps-only  # after adding tests
 
 It writes ``docs/mutation_report.md`` (the command, the CPU time each group took, killed and
 surviving mutants per group), ``<work>/<group>/results.json`` and every group's last result in
@@ -138,7 +139,8 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_observe_takes_the_envs_float64_actions", "test_a_stochastic_rollout_policy_samples",
             "test_memoryless_camp_is_the_diffusion_policy", "test_schedules",
             "test_no_pretraining_steps_no_pretraining", "test_run_folder_metrics",
-            "test_the_deterministic_noise_is_pinned", "test_episode_start_takes_any_array_of_flags")]
+            "test_the_deterministic_noise_is_pinned", "test_episode_start_takes_any_array_of_flags",
+            "test_sampling_noise_is_the_policys_own")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
 }
@@ -234,6 +236,23 @@ EQUIVALENT: dict[str, str] = {
     "camp.policies.dp.policy.xǁDiffusionEstimatorǁinitial_state__mutmut_35":
         "`n_obs_steps >= 1` for `> 1`: a one-step policy's state gets an observation history "
         "that `_advance` reads only when `n_obs_steps > 1`",
+    **{f"camp.policies.dp.policy.xǁDiffusionEstimatorǁ_noise__mutmut_{i}":
+       "`sample` None or dropped in the `_seed_for` call: `_seed_for` adds a candidate to the "
+       "entropy only when it is truthy, so None and the default 0 add nothing, as 0 does"
+       for i in (14, 18)},
+    **{f"camp.policies.dp.policy.xǁDiffusionEstimatorǁ_sample_chunk__mutmut_{i}":
+       "the traced U-Net forward not passed (None): the head samples with its eager forward, "
+       "the function the trace records, equal to it within float rounding (1e-5, "
+       "`test_traced_sampling_equals_eager_for_any_batch`); the trace only makes batch-1 "
+       "inference faster on CPU"
+       for i in (16, 19)},
+    "camp.policies.dp.policy.x__seed_for__mutmut_28":
+        "`% (2 ** 63 - 2)` for `% (2 ** 63 - 1)`: numpy computes a uint64 modulo a Python int "
+        "this large in float64, where both moduli are 2 ** 63 (so the seeds are multiples of "
+        "2 ** 10; kept, as changing them would change every deterministic evaluation)",
+    "camp.policies.dp.policy.xǁDiffusionEstimatorǁ_noise__mutmut_29":
+        "equivalent on a CPU-only machine: `.to(None)` leaves the noise where torch made it, "
+        "the CPU, which is the policy's device here",
     "camp.policies.dp.policy.x__seed_for__mutmut_22":
         "`generate_state(2, ..)[0]` for `generate_state(1, ..)[0]`: a SeedSequence's first "
         "word is the same however many it generates",
@@ -300,9 +319,12 @@ def _config(group: dict) -> str:
     return "\n".join(lines)
 
 
-def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: str) -> dict:
+def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: str,
+            only: set[str] | None = None) -> dict:
     """``mutmut run`` on the mutants ``names`` (patterns) in the scratch copy ``work``, one child
-    at a time; its exit code, CPU and wall seconds, the group's statuses and the survivors' diffs."""
+    at a time; its exit code, CPU and wall seconds, the group's statuses and the survivors' diffs
+    (of the mutants in ``only`` where given: mutmut forgets the results of the others when the
+    tests change, so a retest reads back only what it ran)."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "CI")}
     env["OMP_NUM_THREADS"] = "1"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -313,6 +335,8 @@ def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: st
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     statuses = _statuses(work, group["mutants"])
+    if only is not None:
+        statuses = {m: s for m, s in statuses.items() if m in only}
     survivors = {}
     for m, s in statuses.items():
         if s != "killed":
@@ -323,16 +347,23 @@ def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: st
             "statuses": statuses, "survivors": survivors}
 
 
-def retest_group(name: str, work_root: Path, mutmut: str) -> dict:
+def retest_group(name: str, work_root: Path, mutmut: str, gaps_only: bool = False) -> dict:
     """Run an earlier run's survivors again against the current tests (copied into its scratch
-    copy), so that a test added for a survivor is shown to kill it."""
+    copy), so that a test added for a survivor is shown to kill it; ``gaps_only`` leaves out
+    the survivors listed as equivalent."""
     group = GROUPS[name]
     work = work_root / name
     old = json.loads((work / "results.json").read_text())
-    names = [m for m, s in old["statuses"].items() if s != "killed"]
+    names = [m for m, s in old["statuses"].items() if s != "killed"
+             and not (gaps_only and equivalent_reason(m, old["survivors"].get(m, {}).get("diff", "")))]
     shutil.copytree(ROOT / "tests", work / "tests", dirs_exist_ok=True)
-    r = _mutmut(work, group, names, "mutmut_retest.log", mutmut)
-    old.update(statuses=r["statuses"], survivors=r["survivors"], exit_code=r["exit_code"],
+    # the group's current settings: a test added by name to its selection must run too
+    (work / "setup.cfg").write_text((ROOT / "setup.cfg").read_text() + _config(group))
+    r = _mutmut(work, group, names, "mutmut_retest.log", mutmut, only=set(names))
+    survivors = {m: v for m, v in old["survivors"].items() if m not in names}
+    survivors.update(r["survivors"])
+    old.update(statuses={**old["statuses"], **r["statuses"]},
+               survivors=dict(sorted(survivors.items())), exit_code=r["exit_code"],
                cpu_s=round(old["cpu_s"] + r["cpu_s"], 1),
                wall_s=round(old["wall_s"] + r["wall_s"], 1), retested=len(names))
     (work / "results.json").write_text(json.dumps(old, indent=2))
@@ -479,6 +510,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="scratch folder for the mutated copies")
     p.add_argument("--retest", action="store_true",
                    help="run an earlier run's survivors again with the current tests")
+    p.add_argument("--gaps-only", action="store_true",
+                   help="with --retest: only the survivors not listed as equivalent")
     p.add_argument("--resume", action="store_true",
                    help="go on with an interrupted group's run instead of starting it afresh")
     p.add_argument("--report-only", action="store_true",
@@ -492,7 +525,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.report_only:
         for name in names:
             print(f"[mutation] {name} ...", flush=True)
-            r = (retest_group(name, args.work, mutmut) if args.retest
+            r = (retest_group(name, args.work, mutmut, args.gaps_only) if args.retest
                  else run_group(name, args.work, mutmut, args.resume))
             c = _counts(r["statuses"])
             print(f"[mutation] {name}: {c} in {r['cpu_s'] / 60:.1f} CPU min", flush=True)
