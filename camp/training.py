@@ -155,7 +155,8 @@ class Trainer:
             return
         m = mean.pop()
         label, key = show
-        m[key.split("/")[0] + "/lr"] = sched.get_last_lr()[0]
+        self.last_lrs = sched.get_last_lr()  # every parameter group's, for ``extra``
+        m[key.split("/")[0] + "/lr"] = self.last_lrs[0]
         if extra is not None:
             extra(m)
         self.logger.log(stage, step + 1, {**(first or {}), **m})

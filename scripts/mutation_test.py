@@ -143,7 +143,17 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_sampling_noise_is_the_policys_own")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
+    # the estimator's predict step and fit: most estimator tests cover them (one to two
+    # CPU-hours); a group of its own so that the one above stays short
+    "estimator_core": {
+        "files": ["camp/base.py", "camp/policies/dp/policy.py"],
+        "mutants": _m("camp.base", "BasePolicy.fit")
+        + _m("camp.policies.dp.policy", "DiffusionEstimator._advance"),
+        "tests": None,  # the estimator group's selection (set below)
+    },
 }
+
+GROUPS["estimator_core"]["tests"] = GROUPS["estimator"]["tests"]
 
 #: Survivors that are equivalent to the original code (no test can tell them apart), and why,
 #: by mutant name.

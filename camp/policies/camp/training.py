@@ -158,12 +158,11 @@ class MemoryTrainer(HeadTrainer):
         for p in self.net.readout_parameters():
             p.requires_grad_(False)
         groups = super()._param_groups(memory_lr_scale)
-        self._memory_group = None
+        self._memory_group = None  # its index, for the learning rate in the log
         if self.net.memory is not None:
-            # the optimizer keeps this dict as its group, so its "lr" is the live learning rate
-            self._memory_group = {"params": self.net.memory_parameters(),
-                                  "lr": self.cfg["lr"] * memory_lr_scale}
-            groups.append(self._memory_group)
+            self._memory_group = len(groups)
+            groups.append({"params": self.net.memory_parameters(),
+                           "lr": self.cfg["lr"] * memory_lr_scale})
         return groups
 
     def _before_head(self, saved: dict[str, Any] | None, start: int, frozen_steps: int,
@@ -220,7 +219,7 @@ class MemoryTrainer(HeadTrainer):
 
     def _log_extra(self, metrics: dict[str, float]) -> None:
         if getattr(self, "_memory_group", None) is not None:
-            metrics["train/lr_memory"] = float(self._memory_group["lr"])
+            metrics["train/lr_memory"] = float(self.last_lrs[self._memory_group])
         if self.codes_seen:
             seen = torch.cat(self.codes_seen)
             metrics["train/perplexity"] = perplexity(seen, self.net.vq.num_codes)
