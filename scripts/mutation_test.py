@@ -140,7 +140,8 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_memoryless_camp_is_the_diffusion_policy", "test_schedules",
             "test_no_pretraining_steps_no_pretraining", "test_run_folder_metrics",
             "test_the_deterministic_noise_is_pinned", "test_episode_start_takes_any_array_of_flags",
-            "test_sampling_noise_is_the_policys_own")]
+            "test_sampling_noise_is_the_policys_own",
+            "test_dp_streams_its_observation_history_and_action_queue")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
     # the estimator's predict step and fit: most estimator tests cover them (one to two
@@ -266,6 +267,14 @@ EQUIVALENT: dict[str, str] = {
     "camp.policies.dp.policy.x__seed_for__mutmut_22":
         "`generate_state(2, ..)[0]` for `generate_state(1, ..)[0]`: a SeedSequence's first "
         "word is the same however many it generates",
+    "camp.policies.dp.policy.xǁDiffusionEstimatorǁ_advance__mutmut_60":
+        "`self._context(None, ..)`: no policy's `_context` reads the encoded observation (DP "
+        "returns None, CAMP steps its LSTM on the previous step's pending input, PTP reads its "
+        "past actions); the argument is there for a policy that would",
+    **{f"camp.policies.dp.policy.xǁDiffusionEstimatorǁ_advance__mutmut_{i}":
+       "the empty `need` of an `observe` call made float64 or default-typed: it is only "
+       "tested for length (0), never used as an index"
+       for i in (78, 80)},
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",
@@ -402,7 +411,11 @@ def run_group(name: str, work_root: Path, mutmut: str, resume: bool = False) -> 
         _copy_tree(work)
         with open(work / "setup.cfg", "a") as f:
             f.write(_config(group))
-    r = _mutmut(work, group, group["mutants"], "mutmut.log", mutmut)
+    names = group["mutants"]
+    if resume:
+        # mutmut runs every mutant it is given again: give it only those left unchecked
+        names = [m for m, s in _statuses(work, group["mutants"]).items() if s == "not checked"]
+    r = _mutmut(work, group, names, "mutmut.log", mutmut)
     result = {"group": name, "files": group["files"], "tests": group["tests"],
               "patterns": group["mutants"], "exit_code": r["exit_code"],
               "cpu_s": round(r["cpu_s"], 1), "wall_s": round(r["wall_s"], 1),

@@ -112,6 +112,30 @@ def test_streaming_equals_training_forward(fitted):
     assert torch.equal(codes_stream, codes_full)
 
 
+def test_dp_streams_its_observation_history_and_action_queue(data):
+    """DP's predict, step by step, is the network run on the training's windows: the previous
+    step's features beside this one's (the first observation repeated at t = 0), a new chunk
+    every ``n_action_steps`` steps from that step's pinned noise, its actions executed in order."""
+    k = 3  # fewer than the horizon (4), so that the queue's order and refill both matter
+    dp = DiffusionPolicy(seed=0, n_action_steps=k, **FAST).fit(data)
+    assert dp.config_["n_obs_steps"] == 2
+    obs = cue_observations(1)[:10]
+    streamed, state = [], None
+    for o in obs:
+        a, state = dp.predict({"state": o}, state, deterministic=True)
+        streamed.append(a)
+    net, norm = dp.model_, dp.normalizer_
+    expected = []
+    with torch.no_grad():
+        feats = net.obs_features(net.encode(torch.as_tensor(norm.normalize("state", obs)), {}))
+        for t0 in range(0, len(obs), k):
+            cond = net.condition(feats[[max(t0 - 1, 0), t0]][None], None)
+            noise = dp._noise(np.zeros(1, np.int64), np.array([t0]), np.zeros(1, np.int64), True)
+            chunk = net.head.sample(cond, noise, dp._head_forward())
+            expected.extend(norm.unnormalize("action", chunk).numpy()[0, :k])
+    np.testing.assert_allclose(np.stack(streamed), np.stack(expected[: len(obs)]), atol=1e-5)
+
+
 def test_rows_do_not_leak_and_episode_start_resets(fitted):
     pos, neg = cue_observations(1)[:16], cue_observations(-1)[:16]
     a_pos, _ = _rollout(fitted, pos)
