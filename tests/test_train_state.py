@@ -207,3 +207,29 @@ def test_sigterm_from_outside_stops_camp_cli_train_which_resumes(data, tmp_path)
     steps = [json.loads(line)["step"] for line in after[len(before):] if '"stage": "train"' in line]
     assert steps and min(steps) > saved["step"] - 1
     assert (run_dir / "checkpoint" / "model.safetensors").exists() and not (run_dir / FILE_NAME).exists()
+
+
+@pytest.mark.parametrize("minutes", [None, 2.0])
+def test_the_state_is_saved_every_save_every_minutes(data, tmp_path, monkeypatch, minutes):
+    """On a clock that moves a minute a reading, the state is written (to disk, by this one
+    process) every ``save_every_minutes`` (5 unless given); no snapshot is taken unless asked."""
+    import camp.train_state as ts
+
+    clock = iter(range(0, 10**8, 60))
+    monkeypatch.setattr(ts.time, "monotonic", lambda: float(next(clock)))
+    saved_at, original = [], ts.TrainState.save
+
+    def save(self, stage, step, parts):
+        original(self, stage, step, parts)
+        assert self.path.exists()
+        saved_at.append(self._last_save)
+
+    monkeypatch.setattr(ts.TrainState, "save", save)
+    run_dir = tmp_path / "run"
+    kwargs = {} if minutes is None else {"save_every_minutes": minutes}
+    DiffusionPolicy(seed=0, **FAST).fit(data, run_dir=run_dir, **kwargs)
+    gaps = {b - a for a, b in zip(saved_at, saved_at[1:])}
+    every_s = 60 * (5.0 if minutes is None else minutes)
+    # due at the first reading `every_s` after the last save, which then reads the clock once more
+    assert len(saved_at) > 3 and gaps == {every_s + 60}
+    assert not (run_dir / "snapshots").exists()
