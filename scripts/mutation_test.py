@@ -141,7 +141,8 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
             "test_no_pretraining_steps_no_pretraining", "test_run_folder_metrics",
             "test_the_deterministic_noise_is_pinned", "test_episode_start_takes_any_array_of_flags",
             "test_sampling_noise_is_the_policys_own",
-            "test_dp_streams_its_observation_history_and_action_queue")]
+            "test_dp_streams_its_observation_history_and_action_queue",
+            "test_verbose_shows_training_progress_and_quiet_shows_none")]
         + ["tests/test_camp_learning.py::test_inference_weights_are_the_ema_weights"],
     },
     # the estimator's predict step and fit: most estimator tests cover them (one to two
@@ -282,6 +283,10 @@ EQUIVALENT: dict[str, str] = {
        "the empty `need` of an `observe` call made float64 or default-typed: it is only "
        "tested for length (0), never used as an index"
        for i in (78, 80)},
+    **{f"camp.base.xǁBasePolicyǁfit__mutmut_{i}":
+       "the indentation of the run folder's config.json (none, 3): the same JSON to every "
+       "reader; only how it looks in an editor changes"
+       for i in (59, 61, 67)},
     "camp.nn.memory.x_consistency_loss__mutmut_17":
         "`n > steps` for `n >= steps`: with N = T the slices are empty, no pair is valid and the "
         "offset adds no term either way",

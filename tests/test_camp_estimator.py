@@ -347,11 +347,20 @@ def test_run_folder_metrics(data, tmp_path):
         assert k in keys, k
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())
     assert cfg["config"]["hidden_dim"] == 32 and cfg["method"] == "camp"
+    assert cfg["spec"] == json.loads(json.dumps(est.spec_))  # the data it was fitted on
     assert (tmp_path / "run" / "checkpoint" / "model.safetensors").exists()
     assert est.run_dir_ == tmp_path / "run"
     # the memory learns: reconstruction falls during pretraining
     rec = [r["pretrain/loss_rec"] for r in lines if "pretrain/loss_rec" in r]
     assert rec[-1] < rec[0]
+
+
+@pytest.mark.parametrize("verbose", [False, True])
+def test_verbose_shows_training_progress_and_quiet_shows_none(data, capfd, verbose):
+    DiffusionPolicy(seed=0, **{**FAST, "verbose": verbose, "warmup_steps": 5,
+                               "finetune_steps": 5}).fit(data)
+    err = capfd.readouterr().err
+    assert ("train head" in err) == verbose, err[-500:]
 
 
 def test_same_seed_same_model_other_seed_other_model(data):

@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from camp import CAMP, DiffusionPolicy
+from camp.data import Dataset
 from camp.synthetic import cue_dataset
 from camp.train_state import FILE_NAME
 from camp.training import MetricLogger
@@ -78,15 +79,25 @@ def test_interrupted_fit_resumes_bit_for_bit(data, reference, tmp_path, monkeypa
     assert (run_dir / "checkpoint").is_dir()
 
 
-def test_state_of_another_setting_is_refused_and_kept(data, tmp_path, monkeypatch):
+@pytest.mark.parametrize("other", ["seed", "config", "task"])
+def test_state_of_another_setting_is_refused_and_kept(data, tmp_path, monkeypatch, other):
+    """Another seed, another configuration or the same actions recorded for another task: the
+    saved state is refused, and neither it nor the run's config.json is touched."""
     run_dir = tmp_path / "run"
     _sigint_after_log(monkeypatch, "train", 10)
     with pytest.raises(KeyboardInterrupt):
         CAMP(seed=0, **FAST).fit(data, run_dir=run_dir)
     monkeypatch.undo()
     config = (run_dir / "config.json").read_text()
+    est, again = CAMP(seed=0, **FAST), data
+    if other == "seed":
+        est = CAMP(seed=1, **FAST)
+    elif other == "config":
+        est = CAMP(seed=0, **{**FAST, "lr": 5e-4})
+    else:
+        again = Dataset(data.episodes, env_id="Synthetic/OtherCue-v0", env_kwargs=data.env_kwargs)
     with pytest.raises(ValueError, match="another setting"):
-        CAMP(seed=1, **FAST).fit(data, run_dir=run_dir)
+        est.fit(again, run_dir=run_dir)
     assert (run_dir / FILE_NAME).exists() and (run_dir / "config.json").read_text() == config
 
 
