@@ -159,7 +159,8 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
 GROUPS["estimator_core"]["tests"] = GROUPS["estimator"]["tests"] + [
     f"tests/test_train_state.py::{t}" for t in (
         "test_interrupted_fit_resumes_bit_for_bit", "test_state_of_another_setting_is_refused_and_kept",
-        "test_unreadable_state_names_the_fix", "test_the_state_is_saved_every_save_every_minutes")] + [
+        "test_unreadable_state_names_the_fix", "test_the_state_is_saved_every_save_every_minutes",
+        "test_a_stop_asked_after_the_last_step_keeps_the_finished_fit")] + [
     "tests/test_learning_curves.py::test_snapshots_do_not_change_the_fit_and_the_last_is_the_final_policy",
     "tests/test_distributed.py::test_two_process_training_saves_once_and_learns_like_one",
     "tests/test_distributed.py::test_a_stopped_fit_resumes_on_two_processes"]

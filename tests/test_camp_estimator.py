@@ -348,6 +348,9 @@ def test_run_folder_metrics(data, tmp_path):
     cfg = json.loads((tmp_path / "run" / "config.json").read_text())
     assert cfg["config"]["hidden_dim"] == 32 and cfg["method"] == "camp"
     assert cfg["spec"] == json.loads(json.dumps(est.spec_))  # the data it was fitted on
+    summary = [r for r in lines if r["stage"] == "summary"][-1]
+    assert est.history_["summary"] == {k.removeprefix("summary/"): v for k, v in summary.items()
+                                       if k.startswith("summary/")}
     assert (tmp_path / "run" / "checkpoint" / "model.safetensors").exists()
     assert est.run_dir_ == tmp_path / "run"
     # the memory learns: reconstruction falls during pretraining
@@ -357,10 +360,17 @@ def test_run_folder_metrics(data, tmp_path):
 
 @pytest.mark.parametrize("verbose", [False, True])
 def test_verbose_shows_training_progress_and_quiet_shows_none(data, capfd, verbose):
-    DiffusionPolicy(seed=0, **{**FAST, "verbose": verbose, "warmup_steps": 5,
-                               "finetune_steps": 5}).fit(data)
-    err = capfd.readouterr().err
-    assert ("train head" in err) == verbose, err[-500:]
+    """verbose: the training bars and the memory's reconstruction losses; quiet: nothing."""
+    est = CAMP(seed=0, **{**FAST, "verbose": verbose, "pretrain_steps": 5, "warmup_steps": 5,
+                          "finetune_steps": 5}).fit(data)
+    out, err = capfd.readouterr()
+    if verbose:
+        assert "train head" in err and "pretrain memory" in err, err[-500:]
+        after = est.history_["summary"]["rec_loss_after_training"]
+        assert "[camp] reconstruction loss before finetuning: " in out
+        assert out.strip().endswith(f"after: {after:.4f}"), out
+    else:
+        assert out == "" and err == ""
 
 
 def test_same_seed_same_model_other_seed_other_model(data):

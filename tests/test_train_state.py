@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 from pathlib import Path
 
@@ -99,6 +100,21 @@ def test_state_of_another_setting_is_refused_and_kept(data, tmp_path, monkeypatc
     with pytest.raises(ValueError, match="another setting"):
         est.fit(again, run_dir=run_dir)
     assert (run_dir / FILE_NAME).exists() and (run_dir / "config.json").read_text() == config
+
+
+def test_a_stop_asked_after_the_last_step_keeps_the_finished_fit(data, reference, tmp_path,
+                                                                 monkeypatch):
+    """Ctrl-C while the final summary is written: the fit is saved whole, and the interruption
+    says where."""
+    run_dir = tmp_path / "run"
+    _sigint_after_log(monkeypatch, "summary", 40)
+    with pytest.raises(KeyboardInterrupt, match=re.escape(f"finished fit is in {run_dir / 'checkpoint'}")):
+        DiffusionPolicy(seed=0, **FAST).fit(data, run_dir=run_dir)
+    monkeypatch.undo()
+    assert not (run_dir / FILE_NAME).exists()
+    saved = DiffusionPolicy.load(run_dir / "checkpoint")
+    for name, value in reference["dp"].model_.state_dict().items():
+        assert torch.equal(value, saved.model_.state_dict()[name]), name
 
 
 def test_unreadable_state_names_the_fix(data, tmp_path):
