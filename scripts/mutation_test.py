@@ -284,6 +284,11 @@ EQUIVALENT: dict[str, str] = {
        "the empty `need` of an `observe` call made float64 or default-typed: it is only "
        "tested for length (0), never used as an index"
        for i in (78, 80)},
+    "camp.base.xǁBasePolicyǁfit__mutmut_28":
+        "`fingerprint(None, ..)` (no method name): the resolved configuration it also holds "
+        "tells every method apart (each method's configuration has keys the others lack: CAMP "
+        "and DP differ in 20, DP and PTP in 3, ACT in 29 or more; `dp-history` is DP's "
+        "configuration with another `n_obs_steps`)",
     **{f"camp.base.xǁBasePolicyǁfit__mutmut_{i}":
        "the indentation of the run folder's config.json (none, 3): the same JSON to every "
        "reader; only how it looks in an editor changes"
