@@ -399,7 +399,7 @@ def retest_group(name: str, work_root: Path, mutmut: str, gaps_only: bool = Fals
     r = _mutmut(work, group, names, "mutmut_retest.log", mutmut, only=set(names))
     survivors = {m: v for m, v in old["survivors"].items() if m not in names}
     survivors.update(r["survivors"])
-    old.update(statuses={**old["statuses"], **r["statuses"]},
+    old.update(tests=group["tests"], statuses={**old["statuses"], **r["statuses"]},
                survivors=dict(sorted(survivors.items())), exit_code=r["exit_code"],
                cpu_s=round(old["cpu_s"] + r["cpu_s"], 1),
                wall_s=round(old["wall_s"] + r["wall_s"], 1), retested=len(names))
