@@ -162,8 +162,10 @@ GROUPS["estimator_core"]["tests"] = GROUPS["estimator"]["tests"] + [
         "test_unreadable_state_names_the_fix", "test_the_state_is_saved_every_save_every_minutes",
         "test_a_stop_asked_after_the_last_step_keeps_the_finished_fit")] + [
     "tests/test_learning_curves.py::test_snapshots_do_not_change_the_fit_and_the_last_is_the_final_policy",
+    "tests/test_learning_curves.py::test_a_snapshot_every_step_keeps_one_per_step",
     "tests/test_distributed.py::test_two_process_training_saves_once_and_learns_like_one",
-    "tests/test_distributed.py::test_a_stopped_fit_resumes_on_two_processes"]
+    "tests/test_distributed.py::test_a_stopped_fit_resumes_on_two_processes",
+    "tests/test_distributed.py::test_a_signal_to_one_process_stops_all_at_one_step_and_they_resume_apart"]
 
 #: Survivors that are equivalent to the original code (no test can tell them apart), and why,
 #: by mutant name.

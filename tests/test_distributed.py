@@ -59,20 +59,40 @@ def test_two_process_training_saves_once_and_learns_like_one(demos, tmp_path):
     assert l2 != l1  # and the second process did contribute other samples
 
 
-def test_processes_keep_the_same_weights(demos, tmp_path):
-    out = tmp_path / "ranks"
-    out.mkdir()
+def _torchrun_worker(demos: Path, run: Path, out: Path, mode: str = "fit") -> list[dict]:
+    """Run tests/distributed_worker.py on 2 processes; each rank's record."""
+    out.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
-           str(ROOT / "tests" / "distributed_worker.py"), str(demos), str(tmp_path / "run"),
-           str(out)]
+           str(ROOT / "tests" / "distributed_worker.py"), str(demos), str(run), str(out), mode]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
     assert res.returncode == 0, res.stdout + res.stderr
-    r0, r1 = (json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1))
+    return [json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)]
+
+
+def test_processes_keep_the_same_weights(demos, tmp_path):
+    r0, r1 = _torchrun_worker(demos, tmp_path / "run", tmp_path / "ranks")
     assert r0["world"] == r1["world"] == 2
     assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]  # averaged gradients, one model
     assert r0["seed_after_fit"] == r1["seed_after_fit"] == 0  # the stream swap is undone
     assert (tmp_path / "run" / "checkpoint" / "meta.json").exists()
+
+
+def test_a_signal_to_one_process_stops_all_at_one_step_and_they_resume_apart(demos, tmp_path):
+    """SIGTERM to rank 1 alone (rank 0 never sees it): every process stops after the same step,
+    rank 0 saves the state once; the resumed ranks draw other samples from each other."""
+    from camp.train_state import FILE_NAME
+
+    run = tmp_path / "run"
+    r0, r1 = _torchrun_worker(demos, run, tmp_path / "stop", "stop")
+    assert "stopped" in r0 and "stopped" in r1, (r0, r1)  # rank 0 stopped too, not hung
+    assert r0["optimizer_steps"] == r1["optimizer_steps"]
+    assert (run / FILE_NAME).exists() and not (run / "checkpoint").exists()
+    r0, r1 = _torchrun_worker(demos, run, tmp_path / "resume", "resume")
+    assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]
+    # each rank resumes with its own random streams: different batches, different gradients
+    assert r0["first_local_grads_sha1"] != r1["first_local_grads_sha1"]
+    assert not (run / FILE_NAME).exists() and (run / "checkpoint" / "meta.json").exists()
 
 
 def test_batches_split_and_streams_derive_per_rank():

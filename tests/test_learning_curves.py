@@ -41,6 +41,17 @@ def test_snapshots_do_not_change_the_fit_and_the_last_is_the_final_policy(tmp_pa
         assert not all(torch.equal(first[k], b[k]) for k in b)
 
 
+def test_a_snapshot_every_step_keeps_one_per_step(tmp_path):
+    """``snapshot_every=1`` is the finest curve, not "no snapshots"."""
+    demos = tmp_path / "d.h5"
+    collect_demonstrations("MemoryT/PushT-v0", 2, 0, demos, obs_mode="keypoints", progress=False)
+    run = tmp_path / "run"
+    camp.DiffusionPolicy(preset="smoke", seed=0, verbose=False, warmup_steps=2,
+                         finetune_steps=1).fit(str(demos), run_dir=run, snapshot_every=1)
+    assert [f.name for f in snapshot_folders(run)] == ["step_0000001", "step_0000002",
+                                                       "step_0000003"]
+
+
 def test_curve_evaluates_each_snapshot_once_and_plots(tmp_path):
     demos = tmp_path / "d.h5"
     collect_demonstrations("MemoryT/PushT-v0", 2, 0, demos, obs_mode="keypoints", progress=False)
