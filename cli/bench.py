@@ -35,7 +35,7 @@ from cli import RESUME_HINT
 @click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
               help="Override an estimator hyperparameter (JSON value), e.g. --set "
                    "finetune_steps=8000; each method takes the ones it has. Use a fresh --out "
-                   "for each setting.")
+                   "for each setting: a folder's models of another setting are refused.")
 @click.option("--action-noise", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
               help="Collect DART-style demonstrations with this much noise on the executed "
                    "actions (a fraction of the action range; see camp-cli collect).")

@@ -53,6 +53,11 @@ def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
     with pytest.raises(ValueError, match="without --table-only"):
         run_bench(dataclasses.replace(partial, methods=["camp"]), progress=False)
 
+    # resuming the folder with another setting would mix models: refused, nothing touched
+    with pytest.raises(ValueError, match=r"another setting \(lr=0.002 there, 0.001 here\).*new --out"):
+        run_bench(dataclasses.replace(cfg, overrides={"lr": 0.001}), progress=False)
+    assert all(p.stat().st_mtime_ns == t for p, t in written.items())
+
 
 def test_markdown_table_puts_paper_numbers_beside_ours():
     summary = {"tasks": {"MemoryT/PushT-v0": {

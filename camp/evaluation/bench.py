@@ -135,7 +135,8 @@ class BenchConfig:
     obs_mode: str | None = None
     workers: int | None = None
     # estimator hyperparameters on top of the preset's (``{"finetune_steps": 8000}``); a run
-    # folder holds one setting: resuming with other overrides would mix models, so use a new --out
+    # folder holds one setting: resuming with other overrides would mix models (refused: a
+    # trained model's recorded configuration must be the one asked for), so use a new --out
     overrides: dict = field(default_factory=dict)
     # DART-style noise in the demonstrations (camp.demos.ActionNoise); its demos get their own file
     action_noise: float = 0.0
@@ -235,12 +236,13 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
             demo_seeds[(n_demos, task)] = [ep.seed for ep in load_dataset(demos)]
         name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
         model_dir = out / "models" / name
+        est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
+                          **method_params(method, cfg.overrides))
         if (model_dir / "config.json").exists():
+            _check_same_setting(model_dir, est, cfg)
             _log(f"{name}: trained model exists")
         else:
             _log(f"{name}: training ({cfg.preset})")
-            est = make_policy(method, preset=p.policy_preset, seed=seed, verbose=progress,
-                              **method_params(method, cfg.overrides))
             est.fit(str(demos), run_dir=str(out / "runs" / name))
             est.save(str(model_dir))
         eval_path = out / "evals" / f"{name}.json"
@@ -298,6 +300,28 @@ def _alive(pid: int) -> bool:
     except PermissionError:  # someone else's process: it exists
         return True
     return True
+
+
+def _check_same_setting(model_dir: Path, est: Any, cfg: BenchConfig) -> None:
+    """Refuse to count a model of this run folder that was trained with another setting (other
+    ``--set`` values or preset) as this bench's: its evaluation would go into the wrong table."""
+    try:
+        saved = json.loads((model_dir / "config.json").read_text()).get("config")
+    except (OSError, ValueError) as e:
+        raise ValueError(f"{model_dir / 'config.json'} is unreadable ({e}): delete {model_dir} "
+                         f"to train it again") from e
+    if not isinstance(saved, dict):
+        return
+    from camp.base import jsonable  # torch: imported once a model is at hand
+
+    asked = jsonable(est._resolved_config())
+    # keys of both only: a model trained before a hyperparameter existed had its default
+    differ = sorted(k for k in set(saved) & set(asked) if saved[k] != asked[k])
+    if differ:
+        shown = ", ".join(f"{k}={saved[k]!r} there, {asked[k]!r} here" for k in differ[:4])
+        raise ValueError(f"{model_dir} was trained with another setting ({shown}): rerun this "
+                         f"folder's own command (the --preset and --set it was made with; "
+                         f"{cfg.out}/summary.json records it) or use a new --out")
 
 
 def _collect_once(demos: Path, collect: Any, what: str, poll_s: float = 5.0) -> None:
