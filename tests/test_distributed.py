@@ -70,17 +70,10 @@ def _torchrun_worker(demos: Path, run: Path, out: Path, mode: str = "fit") -> li
     return [json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)]
 
 
-def test_processes_keep_the_same_weights(demos, tmp_path):
-    r0, r1 = _torchrun_worker(demos, tmp_path / "run", tmp_path / "ranks")
-    assert r0["world"] == r1["world"] == 2
-    assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]  # averaged gradients, one model
-    assert r0["seed_after_fit"] == r1["seed_after_fit"] == 0  # the stream swap is undone
-    assert (tmp_path / "run" / "checkpoint" / "meta.json").exists()
-
-
 def test_a_signal_to_one_process_stops_all_at_one_step_and_they_resume_apart(demos, tmp_path):
     """SIGTERM to rank 1 alone (rank 0 never sees it): every process stops after the same step,
-    rank 0 saves the state once; the resumed ranks draw other samples from each other."""
+    rank 0 saves the state once; the resumed ranks draw other samples from each other and end
+    with the same weights."""
     from camp.train_state import FILE_NAME
 
     run = tmp_path / "run"
@@ -89,7 +82,9 @@ def test_a_signal_to_one_process_stops_all_at_one_step_and_they_resume_apart(dem
     assert r0["optimizer_steps"] == r1["optimizer_steps"]
     assert (run / FILE_NAME).exists() and not (run / "checkpoint").exists()
     r0, r1 = _torchrun_worker(demos, run, tmp_path / "resume", "resume")
-    assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]
+    assert r0["world"] == r1["world"] == 2
+    assert r0["raw_weights_sha1"] == r1["raw_weights_sha1"]  # averaged gradients, one model
+    assert r0["seed_after_fit"] == r1["seed_after_fit"] == 0  # the stream swap is undone
     # each rank resumes with its own random streams: different batches, different gradients
     assert r0["first_local_grads_sha1"] != r1["first_local_grads_sha1"]
     assert not (run / FILE_NAME).exists() and (run / "checkpoint" / "meta.json").exists()
