@@ -2,11 +2,11 @@
 then writes what the test compares across the processes (not a test module itself).
 
 Modes (the fourth argument):
-- ``fit`` (default): fit, record the weights' digest.
 - ``stop``: rank 1 alone gets SIGTERM at its 30th optimizer step, as from a scheduler that
   signals one process; record how the fit ended on each rank.
-- ``resume``: go on from the saved state; record a digest of this rank's own gradients at its
-  first optimizer step (before they are averaged), i.e. of the samples it drew.
+- ``resume``: go on from the saved state (or fit, without one); record the weights' digest and
+  one of this rank's own gradients at its first optimizer step (before they are averaged), i.e.
+  of the samples it drew.
 """
 
 import hashlib
@@ -27,7 +27,7 @@ def _digest(tensors) -> str:
                                  for t in tensors)).hexdigest()
 
 
-def main(demos: str, run_dir: str, out_dir: str, mode: str = "fit") -> None:
+def main(demos: str, run_dir: str, out_dir: str, mode: str) -> None:
     rank = distributed.rank()
     steps: list[int] = [0]
     first_grads: list[str] = []
@@ -36,7 +36,7 @@ def main(demos: str, run_dir: str, out_dir: str, mode: str = "fit") -> None:
         steps[0] += 1
         if mode == "stop" and rank == 1 and steps[0] == 30:
             os.kill(os.getpid(), signal.SIGTERM)
-        if mode == "resume" and not first_grads:
+        if mode != "stop" and not first_grads:
             first_grads.append(_digest(p.grad for g in opt.param_groups for p in g["params"]
                                        if p.grad is not None))
 
@@ -52,7 +52,7 @@ def main(demos: str, run_dir: str, out_dir: str, mode: str = "fit") -> None:
     else:
         record.update(raw_weights_sha1=_digest(v for _, v in sorted(est.raw_state_.items())),
                       seed_after_fit=est.seed, optimizer_steps=steps[0],
-                      first_local_grads_sha1=first_grads[0] if first_grads else None)
+                      first_local_grads_sha1=first_grads[0])
     with open(os.path.join(out_dir, f"rank{rank}.json"), "w") as f:
         json.dump(record, f)
 

@@ -59,7 +59,7 @@ def test_two_process_training_saves_once_and_learns_like_one(demos, tmp_path):
     assert l2 != l1  # and the second process did contribute other samples
 
 
-def _torchrun_worker(demos: Path, run: Path, out: Path, mode: str = "fit") -> list[dict]:
+def _torchrun_worker(demos: Path, run: Path, out: Path, mode: str) -> list[dict]:
     """Run tests/distributed_worker.py on 2 processes; each rank's record."""
     out.mkdir(exist_ok=True)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node=2",
