@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The README's main job on a fresh machine: set up; then
 #   1. the method: evaluate the shipped CAMP and DP checkpoints (models/memory_t/, trained at the
-#      cpu preset) of Push-T and of the memory task Multi-Goals, print their tables beside the
-#      paper's, write the plots and side-by-side rollout videos (CAMP left, DP right);
+#      cpu preset; Multi-Goals' at 4x its head steps) of Push-T and of the memory task
+#      Multi-Goals, print their tables beside the paper's, write the plots and side-by-side
+#      rollout videos (CAMP left, DP right);
 #   2. a pipeline check: collect expert demonstrations -> train CAMP and DP (preset "smoke", tiny
 #      networks: the rates mean nothing) -> evaluate -> table; replay one demonstration through
 #      the simulator (checked exact) to a video.

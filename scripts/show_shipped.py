@@ -2,8 +2,10 @@
 
 For one task of ``models/memory_t/<Task>/<method>/`` (``camp`` and ``dp``): evaluates each on
 ``--episodes`` evaluation seeds (the committed tables use 50; the quickstart 20), prints a table
-beside the paper's, writes the bar plot, and rolls CAMP and DP out side by side on the first
-evaluation seed (the finished regions marked) into one mp4.
+beside the paper's, writes the bar plot, and rolls CAMP and DP out side by side (the finished
+regions marked) into one mp4, on ``--video-seed`` or else on the first evaluation seed where the
+first method succeeds and the others fail (the first seed if there is none); it prints how many
+seeds went each way, so the chosen episode is not mistaken for the average.
 
     python scripts/show_shipped.py --task MemoryT/MultiGoals-v0 --episodes 20 --out out/quickstart/shipped
 """
@@ -30,6 +32,8 @@ def main() -> int:
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--out", default="out/shipped")
+    p.add_argument("--video-seed", type=int, default=None,
+                   help="evaluation seed of the side-by-side video (default: see above)")
     args = p.parse_args()
     folder = Path(args.models) / args.task.split("/")[-1]
     missing = [m for m in args.methods if not (folder / m / "model.safetensors").exists()]
@@ -39,12 +43,13 @@ def main() -> int:
         return 2
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    row = {}
+    row, outcomes = {}, {}
     for m in args.methods:
         res = evaluate_policy(folder / m, args.task, episodes=args.episodes,
                               obs_mode=_obs_mode(folder / m), num_envs=args.workers,
                               out=out / f"{m}.json")
         d = res.to_dict()
+        outcomes[m] = {e["seed"]: bool(e["success"]) for e in d["episodes"]}
         row[m] = {"success_rate": d["success_rate"], "ci95": d["ci95"],
                   "train_seeds": [_seed(folder / m)], "progress": d["progress"],
                   "paper": PAPER_RESULTS.get(args.task, {}).get(m)}
@@ -57,12 +62,28 @@ def main() -> int:
           f"(the committed table has 50):\n")
     print(table)
     video = out / "camp_vs_dp.mp4"
-    runs = side_by_side({m.upper(): folder / m for m in args.methods}, args.task,
-                        EVAL_SEED_OFFSET, video)
-    print("side by side on the first evaluation seed: " + ", ".join(
+    seed, why = _video_seed(outcomes, args.methods, args.video_seed, EVAL_SEED_OFFSET)
+    runs = side_by_side({m.upper(): folder / m for m in args.methods}, args.task, seed, video)
+    print(f"side by side on seed {seed} ({why}): " + ", ".join(
         f"{k} {'success' if r.success else (r.failure or 'time-out')}" for k, r in runs.items()))
     print(f"wrote {out / 'summary.md'}, {out / 'summary.png'}, {video}")
     return 0
+
+
+def _video_seed(outcomes: dict[str, dict[int, bool]], methods: list[str], asked: int | None,
+                first: int) -> tuple[int, str]:
+    """The asked seed, else the first where ``methods[0]`` alone succeeds, with the counts of
+    seeds where each method alone succeeded (the reader's check that the episode is one of many)."""
+    seeds = sorted(outcomes[methods[0]])
+    alone = {m: [s for s in seeds if outcomes[m][s] and not any(
+        outcomes[o][s] for o in methods if o != m)] for m in methods}
+    counts = ", ".join(f"{m.upper()} alone succeeded on {len(alone[m])}" for m in methods)
+    if asked is not None:
+        return asked, f"asked; of the {len(seeds)} evaluated: {counts}"
+    if alone[methods[0]]:
+        return alone[methods[0]][0], (f"the first where {methods[0].upper()} alone succeeded; of "
+                                      f"the {len(seeds)}: {counts}")
+    return first, f"the first evaluation seed; of the {len(seeds)}: {counts}"
 
 
 def _obs_mode(folder: Path) -> str:

@@ -56,6 +56,24 @@ def test_a_shipped_checkpoint_loads_and_acts_in_its_task(folder: Path):
         assert _gap(sim) < min(start, 120.0), (start, _gap(sim))
 
 
+def test_the_quickstart_video_shows_an_episode_that_differs_and_says_how_often():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("show_shipped", ROOT / "scripts" / "show_shipped.py")
+    show = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(show)
+    outcomes = {"camp": {10: False, 11: True, 12: True, 13: True},
+                "dp": {10: True, 11: True, 12: False, 13: False}}
+    seed, why = show._video_seed(outcomes, ["camp", "dp"], None, 10)
+    assert seed == 12  # the first where CAMP alone succeeds, not the first where both do
+    assert "CAMP alone succeeded on 2" in why and "DP alone succeeded on 1" in why
+    assert show._video_seed(outcomes, ["camp", "dp"], 11, 10)[0] == 11  # asked wins
+    # neither alone: the first evaluation seed, still with the counts
+    same = {"camp": {10: True, 11: False}, "dp": {10: True, 11: False}}
+    seed, why = show._video_seed(same, ["camp", "dp"], None, 10)
+    assert seed == 10 and "CAMP alone succeeded on 0" in why
+
+
 def _gap(sim) -> float:
     """The pusher's distance to the nearest block."""
     return min(float(np.hypot(*(np.subtract(sim.agent.position, b.position)))) for b in sim.blocks)
