@@ -166,6 +166,11 @@ GROUPS["estimator_core"]["tests"] = GROUPS["estimator"]["tests"] + [
     "tests/test_distributed.py::test_two_process_training_saves_once_and_learns_like_one",
     "tests/test_distributed.py::test_a_stopped_fit_resumes_on_two_processes",
     "tests/test_distributed.py::test_a_signal_to_one_process_stops_all_at_one_step_and_they_resume_apart"]
+# mutmut gives a mutant the tests it saw call the function in-process during its clean run; these
+# call fit only inside their torchrun children, so they are named for fit's mutants by hand
+GROUPS["estimator_core"]["always_run"] = {
+    _m("camp.base", "BasePolicy.fit")[0]: [t for t in GROUPS["estimator_core"]["tests"]
+                                           if t.startswith("tests/test_distributed.py::")]}
 
 #: Survivors that are equivalent to the original code (no test can tell them apart), and why,
 #: by mutant name.
@@ -368,9 +373,13 @@ def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: st
     env["OMP_NUM_THREADS"] = "1"
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.time()
+    command = [mutmut, "run", "--max-children", "1", *names]
+    if group.get("always_run"):
+        (work / "always_run.json").write_text(json.dumps(group["always_run"], indent=1))
+        command = [sys.executable, str(Path(__file__).resolve()), "_mutmut_run",
+                   str(work / "always_run.json"), "--max-children", "1", *names]
     with open(work / log_name, "w") as log:
-        proc = subprocess.run([mutmut, "run", "--max-children", "1", *names], cwd=work, env=env,
-                              stdout=log, stderr=subprocess.STDOUT)
+        proc = subprocess.run(command, cwd=work, env=env, stdout=log, stderr=subprocess.STDOUT)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     statuses = _statuses(work, group["mutants"])
@@ -384,6 +393,32 @@ def _mutmut(work: Path, group: dict, names: list[str], log_name: str, mutmut: st
             survivors[m] = {"status": s, "diff": diff.strip()}
     return {"exit_code": proc.returncode, "cpu_s": cpu, "wall_s": time.time() - t0,
             "statuses": statuses, "survivors": survivors}
+
+
+def mutmut_run_with_forced_tests(forced_file: str, run_args: list[str]) -> None:
+    """``mutmut run run_args`` with the tests of ``forced_file`` ({mutant-name pattern: [test
+    ids]}) added to every matching mutant's tests once mutmut has collected its stats: the way
+    to give a mutant a test that exercises the function only in a child process, where mutmut's
+    tracing does not see it. Relies on mutmut 3.8's module-level ``collect_or_load_stats`` and
+    ``state()``; a mutmut without them fails here loudly."""
+    import mutmut.__main__ as mm
+
+    forced = json.loads(Path(forced_file).read_text())
+    collect = mm.collect_or_load_stats
+
+    def collect_then_force(*args, **kwargs):
+        collect(*args, **kwargs)
+        table = mm.state().tests_by_mangled_function_name
+        for pattern, tests in forced.items():
+            function = pattern.split("__mutmut_")[0]
+            missing = [t for t in tests if t not in mm.state().duration_by_test]
+            if missing:  # mutmut estimates each mutant's time from its tests' clean durations
+                raise SystemExit(f"forced tests {missing} are not in the group's test selection")
+            table[function] = set(table.get(function, set())) | set(tests)
+
+    mm.collect_or_load_stats = collect_then_force
+    sys.argv = ["mutmut", "run", *run_args]
+    mm.cli()
 
 
 def retest_group(name: str, work_root: Path, mutmut: str, gaps_only: bool = False) -> dict:
@@ -546,6 +581,10 @@ def write_report(results: list[dict], command: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["_mutmut_run"]:  # internal: the mutmut child of a group with always_run
+        mutmut_run_with_forced_tests(argv[1], argv[2:])
+        return 0
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--group", action="append", choices=sorted(GROUPS),
                    help="run this group (repeatable); default every group")
