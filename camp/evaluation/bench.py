@@ -687,7 +687,8 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
     tasks = list(summary["tasks"])
     x = np.arange(len(tasks))
     width = 0.8 / max(len(methods), 1)
-    fig, ax = plt.subplots(figsize=(1.8 * len(tasks) + 2, 3.6))
+    # wide enough for every method's bar when there are few tasks (the ablation table: 8 on 1)
+    fig, ax = plt.subplots(figsize=(max(1.8 * len(tasks), 0.6 * len(methods)) + 2, 3.6))
     for i, m in enumerate(methods):
         rates = [summary["tasks"][t].get(m, {}).get("success_rate", np.nan) * 100 for t in tasks]
         cis = [summary["tasks"][t].get(m, {}).get("ci95", [np.nan, np.nan]) for t in tasks]
@@ -700,10 +701,11 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
     ax.set_xticks(x, [_short_name(t) for t in tasks])
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
-    ax.legend(fontsize=8, ncols=len(methods) + 1, loc="lower center", bbox_to_anchor=(0.5, 1.0),
-              frameon=False)
+    # at most 4 entries a row above the axes; the saved box grows to hold them (never cut)
+    ax.legend(fontsize=8, ncols=min(len(methods) + 1, 4), loc="lower center",
+              bbox_to_anchor=(0.5, 1.0), frameon=False)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
 
