@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def main() -> int:
-    from camp.evaluation import EVAL_SEED_OFFSET, evaluate_policy
+    from camp.evaluation import evaluate_policy
     from camp.evaluation.bench import PAPER_RESULTS, markdown_table, plot_summary
     from camp.evaluation.video import side_by_side
 
@@ -62,7 +62,7 @@ def main() -> int:
           f"(the committed table has 50):\n")
     print(table)
     video = out / "camp_vs_dp.mp4"
-    seed, why = _video_seed(outcomes, args.methods, args.video_seed, EVAL_SEED_OFFSET)
+    seed, why = _video_seed(outcomes, args.methods, args.video_seed)
     runs = side_by_side({m.upper(): folder / m for m in args.methods}, args.task, seed, video)
     print(f"side by side on seed {seed} ({why}): " + ", ".join(
         f"{k} {'success' if r.success else (r.failure or 'time-out')}" for k, r in runs.items()))
@@ -70,8 +70,8 @@ def main() -> int:
     return 0
 
 
-def _video_seed(outcomes: dict[str, dict[int, bool]], methods: list[str], asked: int | None,
-                first: int) -> tuple[int, str]:
+def _video_seed(outcomes: dict[str, dict[int, bool]], methods: list[str], asked: int | None
+                ) -> tuple[int, str]:
     """The asked seed, else the first where ``methods[0]`` alone succeeds, with the counts of
     seeds where each method alone succeeded (the reader's check that the episode is one of many)."""
     seeds = sorted(outcomes[methods[0]])
@@ -83,7 +83,7 @@ def _video_seed(outcomes: dict[str, dict[int, bool]], methods: list[str], asked:
     if alone[methods[0]]:
         return alone[methods[0]][0], (f"the first where {methods[0].upper()} alone succeeded; of "
                                       f"the {len(seeds)}: {counts}")
-    return first, f"the first evaluation seed; of the {len(seeds)}: {counts}"
+    return seeds[0], f"the first evaluation seed; of the {len(seeds)}: {counts}"
 
 
 def _obs_mode(folder: Path) -> str:

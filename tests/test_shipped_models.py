@@ -64,13 +64,13 @@ def test_the_quickstart_video_shows_an_episode_that_differs_and_says_how_often()
     spec.loader.exec_module(show)
     outcomes = {"camp": {10: False, 11: True, 12: True, 13: True},
                 "dp": {10: True, 11: True, 12: False, 13: False}}
-    seed, why = show._video_seed(outcomes, ["camp", "dp"], None, 10)
+    seed, why = show._video_seed(outcomes, ["camp", "dp"], None)
     assert seed == 12  # the first where CAMP alone succeeds, not the first where both do
     assert "CAMP alone succeeded on 2" in why and "DP alone succeeded on 1" in why
-    assert show._video_seed(outcomes, ["camp", "dp"], 11, 10)[0] == 11  # asked wins
+    assert show._video_seed(outcomes, ["camp", "dp"], 11)[0] == 11  # asked wins
     # neither alone: the first evaluation seed, still with the counts
     same = {"camp": {10: True, 11: False}, "dp": {10: True, 11: False}}
-    seed, why = show._video_seed(same, ["camp", "dp"], None, 10)
+    seed, why = show._video_seed(same, ["camp", "dp"], None)
     assert seed == 10 and "CAMP alone succeeded on 0" in why
 
 
