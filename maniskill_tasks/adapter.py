@@ -198,6 +198,11 @@ class ManiSkillAdapter(gym.Env):
         """The hidden variable(s) and task progress (for experts and tests; never for policies)."""
         return self.base_env.privileged_info()
 
+    def progress(self) -> dict[str, float]:
+        """The task's progress measures now (drawers opened, cubes placed, ...; never for policies):
+        :func:`camp.evaluation.rollouts.rollout` records their maximum and final value per episode."""
+        return self.base_env.progress()
+
     def recording_env_info(self) -> dict:
         """``env_info`` for a ManiSkill trajectory .json, as ``replay_trajectory`` reads it."""
         return {

@@ -103,6 +103,21 @@ def is_success(red_pos: np.ndarray, blue_pos: np.ndarray, gripper_width: float, 
     return bool(ok and gripper_width >= RELEASED_WIDTH)
 
 
+def measure_progress(red_pos: np.ndarray, blue_pos: np.ndarray, ep: BlockSwapEpisode) -> dict[str, float]:
+    """How far the swap has got: ``parked`` (1 while the cube that started on A rests in the
+    buffer, the first step of the plan) and ``blocks_placed`` (how many cubes rest on their
+    target place, 0-2); with their maxima over an episode a time-out reads as "never parked",
+    "parked but placed none" or "placed one"."""
+    poses = {"red": np.asarray(red_pos), "blue": np.asarray(blue_pos)}
+
+    def rests_on(p: np.ndarray, xy: np.ndarray) -> bool:
+        return bool(np.linalg.norm(p[:2] - xy) < PLACE_TOL and p[2] < CUBE_HALF + 0.01)
+
+    first = "red" if ep.red_on_a else "blue"
+    placed = sum(rests_on(p, ep.slot_xy(target_slot(ep, cube))) for cube, p in poses.items())
+    return {"parked": float(rests_on(poses[first], ep.slot_xy(2))), "blocks_placed": float(placed)}
+
+
 def is_failure(red_pos: np.ndarray, blue_pos: np.ndarray) -> bool:
     """A cube fell off the table."""
     return bool(min(np.asarray(red_pos)[2], np.asarray(blue_pos)[2]) < -0.02)
@@ -169,6 +184,11 @@ class BlockSwapRules:
     def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
         """The waypoint plan for this episode (``order`` is unused: nothing to search)."""
         return expert_plan(self.episode, order)
+
+    def progress(self) -> dict[str, float]:
+        """:func:`measure_progress` of the cubes' current poses; never a policy input."""
+        red, blue = self.cube_poses()
+        return measure_progress(red[:3], blue[:3], self.episode)
 
     def privileged_info(self) -> dict[str, Any]:
         return {"red_on_a": self.episode.red_on_a, "slots": np.asarray(self.episode.slots).tolist()}

@@ -21,7 +21,7 @@ from itertools import permutations
 
 import numpy as np
 
-from memory_manip.common import DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import DOWN, GRIPPER_CLOSED, TriedCountProgress, Waypoint, world_to_base
 
 N_BUTTONS = 3
 PITCH = 0.1  # button (and bulb) centre-to-centre distance along y
@@ -184,7 +184,7 @@ def expert_plan(ep: ButtonLightbulbEpisode, order: np.ndarray) -> list[Waypoint]
     return plan
 
 
-class ButtonLightbulbRules:
+class ButtonLightbulbRules(TriedCountProgress):
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class and provides
@@ -192,6 +192,7 @@ class ButtonLightbulbRules:
     class keeps the task progress, the visible state, success and failure, and the expert's plan.
     """
 
+    PROGRESS_NAME = "buttons_probed"
     N_SEARCH = N_BUTTONS
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "repressed_wrong_button"

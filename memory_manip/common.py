@@ -142,6 +142,23 @@ def gripper_state_from_width(width: np.ndarray) -> np.ndarray:
     return 2.0 * np.asarray(width, dtype=np.float64) / GRIPPER_MAX_WIDTH - 1.0
 
 
+# ----------------------------------------------------------------------------------- progress
+class TriedCountProgress:
+    """``progress()`` of a task that tries its alternatives one by one (drawers, covers, buttons,
+    holes, blocks): how many of them the episode has tried so far, i.e. whose status in
+    ``self.status`` has left 0 (untouched). An evaluation records its maximum and final value per
+    episode (:mod:`camp.evaluation.rollouts`), so a time-out reads as "tried 1 of 3" or "tried
+    all 3", which is whether a policy lacked the search or the finish. A rules class sets
+    ``PROGRESS_NAME``."""
+
+    PROGRESS_NAME: str
+    status: np.ndarray
+
+    def progress(self) -> dict[str, float]:
+        """``{PROGRESS_NAME: number of alternatives tried}``; never a policy input."""
+        return {self.PROGRESS_NAME: float(np.count_nonzero(self.status))}
+
+
 # ----------------------------------------------------------------------------------- hiding checks
 def index_variable(key: str, n: int) -> tuple[Callable[..., list[dict]], Callable[[Any, int], dict]]:
     """``(hidden_options, target_options)`` of a task whose hidden variable is which of ``n`` alternatives is right.

@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import (DOWN, GRIPPER_CLOSED, index_variable, TriedCountProgress,
+                                  Waypoint, world_to_base)
 
 N_DRAWERS = 3
 PITCH = 0.14  # drawer centre-to-centre distance along y
@@ -223,7 +224,7 @@ def expert_plan(ep: FindSodaEpisode, order: np.ndarray) -> list[Waypoint]:
     return plan
 
 
-class FindSodaRules:
+class FindSodaRules(TriedCountProgress):
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class and provides ``openings()``
@@ -231,6 +232,7 @@ class FindSodaRules:
     the can's centre) and ``self.episode``.
     """
 
+    PROGRESS_NAME = "drawers_opened"
     N_SEARCH = N_DRAWERS
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "reopened_empty_drawer"

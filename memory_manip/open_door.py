@@ -181,6 +181,13 @@ def is_success(door_angles: np.ndarray, ep: OpenDoorEpisode) -> bool:
     return bool(np.asarray(door_angles)[ep.unlocked] >= OPEN_ANGLE)
 
 
+def measure_progress(door_angles: np.ndarray, ep: OpenDoorEpisode) -> dict[str, float]:
+    """``door_opening``: the unlocked door's angle as a fraction of the success angle, clipped to
+    [0, 1] (the locked doors cannot move): its maximum over an episode tells a policy that never
+    opened the right door from one that opened it part way."""
+    return {"door_opening": float(np.clip(np.asarray(door_angles)[ep.unlocked] / OPEN_ANGLE, 0.0, 1.0))}
+
+
 def _hook_euler(angle: float) -> np.ndarray:
     # XYZ Euler (pi, 0, c) is the hand pointing down turned by -c about the world z axis: a
     # third angle of +angle turns the fingers with the door (which turns by -angle)
@@ -248,6 +255,10 @@ class OpenDoorRules:
 
     def _evaluate_np(self) -> dict[str, Any]:
         return {"success": is_success(self.door_angles(), self.episode), "fail": False}
+
+    def progress(self) -> dict[str, float]:
+        """:func:`measure_progress` of the doors' current angles; never a policy input."""
+        return measure_progress(self.door_angles(), self.episode)
 
     def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
         """The waypoint plan for this episode and search ``order``."""

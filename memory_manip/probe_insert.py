@@ -16,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import (DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, index_variable, TriedCountProgress,
+                                  Waypoint, world_to_base)
 
 N_HOLES = 3
 PEG_HALF = (0.01, 0.01, 0.05)  # the square peg (x, y, half length); its frame is at its centre
@@ -198,13 +199,14 @@ def expert_plan(ep: ProbeInsertEpisode, order: np.ndarray) -> list[Waypoint]:
     return plan
 
 
-class ProbeInsertRules:
+class ProbeInsertRules(TriedCountProgress):
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class and provides ``peg_pose()``
     ((7,) world pose of the peg's centre, quaternion wxyz) and ``self.episode``.
     """
 
+    PROGRESS_NAME = "holes_probed"
     N_SEARCH = N_HOLES
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "reprobed_hole"

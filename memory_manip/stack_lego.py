@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import (DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, index_variable, TriedCountProgress,
+                                  Waypoint, world_to_base)
 
 N_BLOCKS = 2
 BLOCK_HALF = 0.02  # the blocks are 4 cm cubes (their frame at the bottom face's centre)
@@ -207,7 +208,7 @@ def expert_plan(ep: StackLegoEpisode, order: np.ndarray) -> list[Waypoint]:
     return plan
 
 
-class StackLegoRules:
+class StackLegoRules(TriedCountProgress):
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class and provides
@@ -216,6 +217,7 @@ class StackLegoRules:
     which block gets the hollow collision bottom, so a binding builds that geometry per episode.
     """
 
+    PROGRESS_NAME = "blocks_tried"
     N_SEARCH = N_BLOCKS
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "retried_bad_block"

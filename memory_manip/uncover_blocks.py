@@ -15,7 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, Waypoint, world_to_base
+from memory_manip.common import (DOWN, GRIPPER_CLOSED, GRIPPER_OPEN, index_variable, TriedCountProgress,
+                                  Waypoint, world_to_base)
 
 N_COVERS = 3
 PITCH = 0.13  # cover centre-to-centre distance along y
@@ -161,7 +162,7 @@ def expert_plan(ep: UncoverBlocksEpisode, order: np.ndarray) -> list[Waypoint]:
     return plan
 
 
-class UncoverBlocksRules:
+class UncoverBlocksRules(TriedCountProgress):
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class and provides
@@ -169,6 +170,7 @@ class UncoverBlocksRules:
     ``block_position()`` ((3,) world position of the block's centre) and ``self.episode``.
     """
 
+    PROGRESS_NAME = "covers_lifted"
     N_SEARCH = N_COVERS
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     FAILURE_NAME = "relifted_empty_cover"

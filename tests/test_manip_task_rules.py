@@ -71,6 +71,15 @@ def test_open_door_success_is_the_unlocked_door_open():
     np.testing.assert_array_equal(OD.door_limits(ep), [[0, 0], [0, 0], [0, OD.MAX_ANGLE]])
 
 
+def test_open_door_progress_is_the_unlocked_doors_share_of_the_success_angle():
+    ep = _episode(OD, unlocked=2)
+    assert OD.measure_progress([OD.MAX_ANGLE, OD.MAX_ANGLE, 0.0], ep) == {"door_opening": 0.0}
+    assert OD.measure_progress([0, 0, OD.OPEN_ANGLE / 4], ep)["door_opening"] == pytest.approx(0.25)
+    assert OD.measure_progress([0, 0, OD.OPEN_ANGLE - EPS], ep)["door_opening"] < 1.0
+    assert OD.measure_progress([0, 0, OD.MAX_ANGLE], ep) == {"door_opening": 1.0}
+    assert OD.measure_progress([0, 0, -0.01], ep) == {"door_opening": 0.0}
+
+
 # ------------------------------------------------------------------------------ Block-Swap
 def _block_swap(red_on_a):
     ep = _episode(BS, red_on_a=red_on_a)
@@ -97,6 +106,32 @@ def test_block_swap_success_needs_both_swapped_and_let_go(red_on_a):
     assert not BS.is_success(red, blue + lifted, w, ep)
     buffer = np.array([*ep.slot_xy(2), BS.CUBE_HALF])
     assert not BS.is_success(red, buffer, w, ep)
+
+
+@pytest.mark.parametrize("red_on_a", [0, 1])
+def test_block_swap_progress_follows_the_plan_park_place_place(red_on_a):
+    ep, red_target, blue_target = _block_swap(red_on_a)
+    a, b, buffer = (np.array([*ep.slot_xy(i), BS.CUBE_HALF]) for i in range(3))
+    # the cube on A goes to the buffer, the one on B to A, then the first from the buffer to B
+    first, second = ("red", "blue") if red_on_a else ("blue", "red")
+    targets = {"red": red_target, "blue": blue_target}
+    np.testing.assert_array_equal(targets[first], b)
+    np.testing.assert_array_equal(targets[second], a)
+
+    def measure(first_pos, second_pos):
+        poses = {first: first_pos, second: second_pos}
+        return BS.measure_progress(poses["red"], poses["blue"], ep)
+
+    lifted = np.array([0, 0, 0.01 + EPS])
+    assert measure(a, b) == {"parked": 0.0, "blocks_placed": 0.0}
+    assert measure(buffer + lifted, b) == {"parked": 0.0, "blocks_placed": 0.0}  # still carried
+    assert measure(buffer, b) == {"parked": 1.0, "blocks_placed": 0.0}
+    assert measure(buffer, a) == {"parked": 1.0, "blocks_placed": 1.0}  # the second cube on A
+    assert measure(b, a) == {"parked": 0.0, "blocks_placed": 2.0}
+    near = np.array([0, BS.PLACE_TOL + EPS, 0])
+    assert measure(b + near, a) == {"parked": 0.0, "blocks_placed": 1.0}
+    assert measure(buffer + near, a) == {"parked": 0.0, "blocks_placed": 1.0}
+    assert measure(a, buffer) == {"parked": 0.0, "blocks_placed": 0.0}  # the wrong cube parked
 
 
 def test_block_swap_a_cube_off_the_table_is_the_failure():
@@ -324,6 +359,26 @@ def test_statuses_and_lit_bulbs_have_their_types():
     status, held, _ = BL.update_progress(np.zeros(3), np.zeros(3), bl, np.zeros(3))
     assert status.dtype == np.int64 and held.dtype == np.int64
     assert BL.lit_bulbs(bl, [0, BL.PRESS_DEPTH, 0]).dtype == np.bool_
+
+
+@pytest.mark.parametrize("rules, name, statuses", [
+    (FS.FindSodaRules, "drawers_opened", [FS.OPENED, FS.CLOSED_AGAIN]),
+    (UB.UncoverBlocksRules, "covers_lifted", [UB.LIFTED, UB.PUT_BACK]),
+    (BL.ButtonLightbulbRules, "buttons_probed", [BL.DOWN_FIRST, BL.PROBED]),
+    (PI.ProbeInsertRules, "holes_probed", [PI.PROBED, PI.LEFT]),
+    (SL.StackLegoRules, "blocks_tried", [SL.TRIED, SL.RETURNED]),
+])
+def test_search_progress_counts_the_alternatives_tried_in_any_later_status(rules, name, statuses):
+    task = rules.__new__(rules)  # the rules alone: progress reads nothing from a simulator
+    n = task.N_SEARCH
+    task.status = np.zeros(n, dtype=np.int64)
+    assert task.progress() == {name: 0.0}
+    for later in statuses:
+        task.status = np.zeros(n, dtype=np.int64)
+        task.status[n - 1] = later
+        assert task.progress() == {name: 1.0}
+    task.status = np.array([statuses[-1]] * (n - 1) + [statuses[0]])
+    assert task.progress() == {name: float(n)}
 
 
 def _quat_with_up_cos(c):

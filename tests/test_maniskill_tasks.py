@@ -8,6 +8,7 @@ from gymnasium.utils.env_checker import check_env
 
 maniskill_tasks = pytest.importorskip("maniskill_tasks")
 from maniskill_helpers import flat_state, rollout  # noqa: E402
+from manip_progress import assert_finished  # noqa: E402
 
 # part 1's tasks; part 2's are tested in test_maniskill_tasks_part2.py
 TASKS = ["MemoryManip/FindSoda-v1", "MemoryManip/OpenDoor-v1", "MemoryManip/BlockSwap-v1"]
@@ -171,6 +172,7 @@ def test_expert_succeeds_on_a_few_seeds(envs, task):
         out = rollout(env, seed=100 + seed, steps=env.max_episode_steps)
         assert out["info"][-1]["is_success"], f"{task} seed {100 + seed} failed"
         assert all(i["failure"] is None for i in out["info"])
+        assert_finished(task, env.unwrapped.progress())
 
 
 def test_find_soda_reopening_an_empty_drawer_fails(envs):

@@ -15,6 +15,7 @@ from memory_manip import stack_lego as SL  # noqa: E402
 from memory_manip import uncover_blocks as UB  # noqa: E402
 from maniskill_tasks.replay import main as replay_main  # noqa: E402
 from maniskill_helpers import flat_state, record_demo, rollout  # noqa: E402
+from manip_progress import assert_finished  # noqa: E402
 
 UNCOVER, BUTTON, PROBE = "MemoryManip/UncoverBlocks-v1", "MemoryManip/ButtonLightbulb-v1", "MemoryManip/ProbeInsert-v1"
 STACK = "MemoryManip/StackLego-v1"
@@ -333,6 +334,7 @@ def test_expert_succeeds_on_a_few_seeds(envs, task):
         out = rollout(env, seed, env.max_episode_steps)
         assert out["info"][-1]["is_success"], f"{task} seed {seed} failed"
         assert all(i["failure"] is None for i in out["info"])
+        assert_finished(task, env.unwrapped.progress())
 
 
 # ------------------------------------------------------------------------------------ rendering

@@ -20,6 +20,7 @@ from gymnasium.utils.env_checker import check_env
 
 import pybullet_franka
 from camp import envs as camp_envs
+from manip_progress import assert_finished
 from memory_manip import block_swap as BS
 from memory_manip import checks
 from memory_manip import open_door as OD
@@ -402,6 +403,7 @@ def test_expert_succeeds(twins, task, seeds):
     """The definition's expert solves the twin's task (measured rates: README.md, Experts)."""
     results = [expert_episode(twins(task), seed) for seed in seeds]
     assert all(r["success"] for r in results), [(r["failure"], r["phases"]) for r in results]
+    assert_finished(task, twins(task).unwrapped.progress())  # the last seed's end
 
 
 def option_making_last(env, task: str, seed: int) -> dict:

@@ -640,7 +640,15 @@ _PROGRESS_CELLS = (("coverage_max", "max coverage", "{:.2f}"),
                    ("red_in_buffer_max", "red parked", "{:.0%}"),
                    ("blocks_placed_final", "placed", "{:.1f}/2"),
                    ("tracks_tried_final", "tracks tried", "{:.1f}"),
-                   ("near_wall_final", "ends at a wall", "{:.0%}"))
+                   ("near_wall_final", "ends at a wall", "{:.0%}"),
+                   # Memory-Manip-Bench
+                   ("parked_max", "first cube parked", "{:.0%}"),
+                   ("drawers_opened_final", "drawers opened", "{:.1f}/3"),
+                   ("covers_lifted_final", "covers lifted", "{:.1f}/3"),
+                   ("buttons_probed_final", "buttons probed", "{:.1f}/3"),
+                   ("holes_probed_final", "holes probed", "{:.1f}/3"),
+                   ("blocks_tried_final", "blocks tried", "{:.1f}/2"),
+                   ("door_opening_max", "unlocked door opened", "{:.0%} of the way"))
 
 
 def progress_cell(progress: dict[str, float]) -> str:

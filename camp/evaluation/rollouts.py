@@ -47,7 +47,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 @dataclass
 class EpisodeResult:
     """One evaluation episode. ``progress`` holds how far it got, where the task measures it
-    (Memory-T-Bench: ``env.unwrapped.progress()``): per measure ``<name>_max`` over the episode
+    (both benchmarks: ``env.unwrapped.progress()``): per measure ``<name>_max`` over the episode
     and ``<name>_final`` at its end (``coverage_max``, ``goals_done_final``, ``near_wall_final``,
     ...), and ``final_block_poses``; a T 2% short of the goal and a T pinned in a corner are
     both failures, and these tell them apart."""
