@@ -93,14 +93,17 @@ def target_slot(ep: BlockSwapEpisode, cube: str) -> int:
     return 1 - ep.start_slot(cube)
 
 
+def rests_on(pos: np.ndarray, xy: np.ndarray) -> bool:
+    """A cube at ``pos`` rests on the place at world ``xy``: its centre within :data:`PLACE_TOL`
+    (xy) and on the table, not held above it."""
+    pos = np.asarray(pos)
+    return bool(np.linalg.norm(pos[:2] - xy) < PLACE_TOL and pos[2] < CUBE_HALF + 0.01)
+
+
 def is_success(red_pos: np.ndarray, blue_pos: np.ndarray, gripper_width: float, ep: BlockSwapEpisode) -> bool:
     """Both cubes rest on the other's starting slot (xy within :data:`PLACE_TOL`) and are let go."""
-    ok = True
-    for cube, p in (("red", red_pos), ("blue", blue_pos)):
-        p = np.asarray(p)
-        ok &= np.linalg.norm(p[:2] - ep.slot_xy(target_slot(ep, cube))) < PLACE_TOL
-        ok &= p[2] < CUBE_HALF + 0.01
-    return bool(ok and gripper_width >= RELEASED_WIDTH)
+    swapped = all(rests_on(p, ep.slot_xy(target_slot(ep, cube))) for cube, p in (("red", red_pos), ("blue", blue_pos)))
+    return bool(swapped and gripper_width >= RELEASED_WIDTH)
 
 
 def measure_progress(red_pos: np.ndarray, blue_pos: np.ndarray, ep: BlockSwapEpisode) -> dict[str, float]:
@@ -108,11 +111,7 @@ def measure_progress(red_pos: np.ndarray, blue_pos: np.ndarray, ep: BlockSwapEpi
     buffer, the first step of the plan) and ``blocks_placed`` (how many cubes rest on their
     target place, 0-2); with their maxima over an episode a time-out reads as "never parked",
     "parked but placed none" or "placed one"."""
-    poses = {"red": np.asarray(red_pos), "blue": np.asarray(blue_pos)}
-
-    def rests_on(p: np.ndarray, xy: np.ndarray) -> bool:
-        return bool(np.linalg.norm(p[:2] - xy) < PLACE_TOL and p[2] < CUBE_HALF + 0.01)
-
+    poses = {"red": red_pos, "blue": blue_pos}
     first = "red" if ep.red_on_a else "blue"
     placed = sum(rests_on(p, ep.slot_xy(target_slot(ep, cube))) for cube, p in poses.items())
     return {"parked": float(rests_on(poses[first], ep.slot_xy(2))), "blocks_placed": float(placed)}
