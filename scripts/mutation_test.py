@@ -91,9 +91,9 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
                   ("find_soda", "open_door", "block_swap", "uncover_blocks", "button_lightbulb",
                    "probe_insert", "stack_lego")],
         "mutants": _m(f"{_MANIP}.find_soda", "update_status", "is_success", "soda_visible")
-        + _m(f"{_MANIP}.open_door", "is_success", "door_limits")
-        + _m(f"{_MANIP}.block_swap", "is_success", "is_failure", "target_slot",
-             "BlockSwapEpisode.start_slot")
+        + _m(f"{_MANIP}.open_door", "is_success", "door_limits", "measure_progress")
+        + _m(f"{_MANIP}.block_swap", "rests_on", "is_success", "is_failure", "target_slot",
+             "BlockSwapEpisode.start_slot", "measure_progress")
         + _m(f"{_MANIP}.uncover_blocks", "update_status", "block_visible", "is_success")
         + _m(f"{_MANIP}.button_lightbulb", "lit_bulbs", "update_progress", "is_success",
              "ButtonLightbulbEpisode.target_button")
