@@ -76,6 +76,11 @@ def test_markdown_table_puts_paper_numbers_beside_ours():
         "coverage_max": 0.934, "success_coverage_0.9": 0.7, "near_wall_final": 0.1}
     assert ("| max coverage 0.93, coverage > 0.9 70%, ends at a wall 10% | - |"
             in markdown_table(summary, ["camp", "dp"]))
+    # a task with no result of a method yet still shows the paper's number for it
+    summary["tasks"]["MemoryManip/FindSoda-v1"] = {
+        "dp": {"success_rate": 0.62, "ci95": [0.48, 0.74], "paper": 48.0, "train_seeds": [0]}}
+    assert ("| MemoryManip/FindSoda-v1 | - | 62 | 62 [48, 74] | 48 | 0 |"
+            in markdown_table(summary, ["camp", "dp"]))
 
 
 def test_evaluation_records_how_far_each_episode_got():

@@ -673,8 +673,8 @@ def markdown_table(summary: dict, methods: list[str]) -> str:
         cells = []
         for m in methods:
             r = row.get(m)
-            if r is None:
-                cells += ["-", "-"]
+            if r is None:  # not run yet: the paper's number still belongs beside it
+                cells += ["-", _paper_cell(task, m)]
                 continue
             lo, hi = r["ci95"]
             cells.append(f"{100 * r['success_rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]")
