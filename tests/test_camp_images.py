@@ -44,6 +44,26 @@ def test_crop_is_random_in_training_and_central_at_inference():
     assert not torch.allclose(enc(img, g), enc(img, g))
 
 
+def test_resize_scales_the_recorded_frames_before_the_trunk(tmp_path):
+    """``image_size`` resizes by area averaging first: a 96 px frame at size 48 encodes as its
+    2x2-averaged 48 px copy does, and a policy trained that way keeps the size through save/load."""
+    torch.manual_seed(0)
+    enc = ResNet18Encoder(3, 8, width=8, num_keypoints=4, size=48).eval()
+    img = torch.randint(0, 255, (2, 3, 96, 96), dtype=torch.uint8)
+    halved = img.float().reshape(2, 3, 48, 2, 48, 2).mean((3, 5))
+    torch.testing.assert_close(enc(img), enc(halved))
+    assert enc.feature_map(img).shape[-1] == 2  # 48 / 32, rounded up by the strides
+    with pytest.raises(ValueError, match="image_size must be at least 8"):
+        ResNet18Encoder(3, 8, width=8, size=4)
+    ds = cue_image_dataset(4, 8, 96)
+    est = DiffusionPolicy(seed=0, image_size=48, **FAST).fit(ds)
+    assert est.model_.image_encoder.size == 48
+    loaded = DiffusionPolicy.load(est.save(tmp_path / "m"))
+    assert loaded.model_.image_encoder.size == 48
+    obs = {k: v[0] for k, v in ds[0].obs.items()}
+    np.testing.assert_array_equal(loaded.predict(obs)[0], est.predict(obs)[0])
+
+
 def test_fit_and_predict_on_pixels_agent_pos():
     ds = cue_image_dataset(6, 8, 96)
     est = CAMP(seed=0, **FAST).fit(ds)

@@ -7,7 +7,9 @@ beside this project's torch. ``width`` scales every stage (64 is the standard Re
 ``cpu`` and ``smoke`` presets use narrower trunks.
 
 Images enter as ``uint8`` ``(B, C, H, W)`` (the estimator converts HWC env images) and are
-mapped to ``[-1, 1]``. An optional crop (a fraction of the side) is random in training and
+mapped to ``[-1, 1]``. An optional resize (``size``: the side images are scaled to by area
+averaging, before anything else) lets a CPU train from the recorded 128 px frames at a quarter
+of the cost at 64 px. An optional crop (a fraction of the side) is random in training and
 central at inference, as Diffusion Policy's random-crop augmentation.
 """
 
@@ -80,11 +82,18 @@ class ResNet18Encoder(nn.Module):
         Fraction of the image side kept by the crop (1.0 = no crop).
     keypoints
         False builds the trunk only, for :meth:`feature_map` (ACT's image tokens).
+    size
+        Side (pixels) the images are resized to first (area averaging); None keeps them.
     """
 
     def __init__(self, in_channels: int = 3, feature_dim: int = 64, width: int = 64,
-                 num_keypoints: int = 32, crop: float = 1.0, keypoints: bool = True) -> None:
+                 num_keypoints: int = 32, crop: float = 1.0, keypoints: bool = True,
+                 size: int | None = None) -> None:
         super().__init__()
+        if size is not None and int(size) < 8:
+            raise ValueError(f"image_size must be at least 8 pixels (or None to keep the "
+                             f"recorded size), got {size}")
+        self.size = None if size is None else int(size)
         self.crop = float(crop)
         w = width
         self.stem = nn.Sequential(nn.Conv2d(in_channels, w, 7, 2, 3, bias=False),
@@ -126,6 +135,8 @@ class ResNet18Encoder(nn.Module):
         """``(B, C, H, W)`` uint8 (or float in ``[0, 255]``) -> the trunk's last feature map
         ``(B, out_channels, H / 32, W / 32)``."""
         x = images.float() * (2.0 / 255.0) - 1.0
+        if self.size is not None and tuple(x.shape[-2:]) != (self.size, self.size):
+            x = F.interpolate(x, size=(self.size, self.size), mode="area")
         x = self._crop(x, generator)
         return self.stages(self.stem(x))
 
@@ -174,7 +185,8 @@ def image_encoder_for(spec: dict[str, Any], cfg: dict[str, Any]) -> ResNet18Enco
     spec
         ``image_keys`` and ``image_shapes`` (C, H, W per camera) of the data.
     cfg
-        ``image_feature_dim``, ``encoder_width``, ``num_keypoints``, ``image_crop``.
+        ``image_feature_dim``, ``encoder_width``, ``num_keypoints``, ``image_crop`` and
+        ``image_size`` (absent in a configuration saved before it existed: no resize).
     """
     keys = list(spec["image_keys"])
     if not keys:
@@ -184,4 +196,5 @@ def image_encoder_for(spec: dict[str, Any], cfg: dict[str, Any]) -> ResNet18Enco
         raise ValueError(f"the shared image encoder needs the same number of channels in "
                          f"every camera, got {channels}")
     return ResNet18Encoder(channels.pop(), cfg["image_feature_dim"], cfg["encoder_width"],
-                           cfg["num_keypoints"], cfg["image_crop"])
+                           cfg["num_keypoints"], cfg["image_crop"],
+                           size=cfg.get("image_size"))

@@ -26,7 +26,7 @@ _PAPER: dict[str, Any] = {
     "horizon": 100, "n_action_steps": 100, "temporal_ensemble_coeff": None,
     "dim_model": 512, "n_heads": 8, "dim_feedforward": 3200, "n_encoder_layers": 4,
     "n_decoder_layers": 1, "n_vae_encoder_layers": 4, "latent_dim": 32, "dropout": 0.1,
-    "kl_weight": 10.0, "encoder_width": 64, "image_crop": 1.0,
+    "kl_weight": 10.0, "encoder_width": 64, "image_crop": 1.0, "image_size": None,
     "steps": 100000, "lr": 1e-5, "lr_backbone": 1e-5, "weight_decay": 1e-4, "batch_size": 256,
     "grad_clip_norm": 10.0, "log_every": 100,
 }

@@ -82,7 +82,8 @@ class ACTNetwork(nn.Module):
                 raise ValueError(f"the shared image trunk needs the same number of channels in "
                                  f"every camera, got {channels}")
             self.backbone = ResNet18Encoder(channels.pop(), width=cfg["encoder_width"],
-                                            crop=cfg["image_crop"], keypoints=False)
+                                            crop=cfg["image_crop"], keypoints=False,
+                                            size=cfg.get("image_size"))
             self.image_proj = nn.Conv2d(self.backbone.out_channels, d, 1)
         n_state = 1 if self.lowdim_dim else 0
         self.state_proj = nn.Linear(self.lowdim_dim, d) if n_state else None

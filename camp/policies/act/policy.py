@@ -46,8 +46,9 @@ class ACT(BasePolicy):
         Size of the style variable ``z`` and the weight of its KL term.
     dropout
         In every transformer layer.
-    encoder_width, image_crop
-        ResNet-18 trunk width (64 = ResNet-18) and crop fraction (random in training).
+    encoder_width, image_crop, image_size
+        ResNet-18 trunk width (64 = ResNet-18), crop fraction (random in training) and the
+        side images are resized to first (None: as recorded).
     steps, lr, lr_backbone, weight_decay, batch_size, grad_clip_norm, log_every
         Training steps, AdamW learning rates (the image trunk's), weight decay, samples per
         step, gradient-norm clip, metric interval.
@@ -67,6 +68,7 @@ class ACT(BasePolicy):
     dropout: float | None = None
     encoder_width: int | None = None
     image_crop: float | None = None
+    image_size: int | None = None
     steps: int | None = None
     lr: float | None = None
     lr_backbone: float | None = None

@@ -36,6 +36,7 @@ _COMMON: dict[str, Any] = {
     # observations
     "lowdim_encoder": "identity", "lowdim_feature_dim": 64, "image_feature_dim": 64,
     "encoder_width": 64, "num_keypoints": 32, "image_crop": 1.0,
+    "image_size": None,
     # head
     "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
     "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,

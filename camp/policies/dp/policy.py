@@ -59,9 +59,10 @@ class DiffusionEstimator(BasePolicy):
         Observation steps the head sees (CAMP 1, DP 2).
     lowdim_encoder, lowdim_feature_dim
         ``"identity"`` or ``"mlp"`` for the state/proprioception path, and the MLP's width.
-    image_feature_dim, encoder_width, num_keypoints, image_crop
+    image_feature_dim, encoder_width, num_keypoints, image_crop, image_size
         Image encoder: output size, first-stage channels (64 = ResNet-18), spatial-softmax
-        keypoints, crop fraction (random in training, central at inference; 1 = none).
+        keypoints, crop fraction (random in training, central at inference; 1 = none), and the
+        side the images are resized to first (None: as recorded).
     horizon, n_action_steps
         Chunk length ``H`` and how many of its actions are executed before resampling.
     down_dims, step_embed_dim, kernel_size, n_groups
@@ -89,6 +90,7 @@ class DiffusionEstimator(BasePolicy):
     encoder_width: int | None = None
     num_keypoints: int | None = None
     image_crop: float | None = None
+    image_size: int | None = None
     horizon: int | None = None
     n_action_steps: int | None = None
     down_dims: tuple | None = None
