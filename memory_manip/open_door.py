@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, world_to_base
+from memory_manip.common import index_variable, DOWN, GRIPPER_CLOSED, Waypoint, base_to_world, world_to_base
 
 N_DOORS = 3
 DOOR_WIDTH = 0.11  # along y
@@ -188,6 +188,43 @@ def measure_progress(door_angles: np.ndarray, ep: OpenDoorEpisode) -> dict[str, 
     return {"door_opening": float(np.clip(np.asarray(door_angles)[ep.unlocked] / OPEN_ANGLE, 0.0, 1.0))}
 
 
+#: the hand is in door k's handle while its TCP is within this distance (xy, metres) of
+#: :func:`hook_position` at the door's current angle, and within :data:`IN_HANDLE_DZ` of its
+#: height: the hooked fingers fill the 39 mm gap behind the 60 mm bar, the approach starts 60 mm
+#: above it, and the doors' handles are 135 mm apart
+IN_HANDLE_RADIUS = 0.02
+IN_HANDLE_DZ = 0.02
+
+
+def in_handles(tcp_world: np.ndarray, door_angles: np.ndarray, ep: OpenDoorEpisode) -> np.ndarray:
+    """(N_DOORS,) bool: whether the TCP (world frame) is in each door's handle."""
+    tcp = np.asarray(tcp_world, dtype=np.float64)
+    out = np.zeros(N_DOORS, dtype=bool)
+    for k in range(N_DOORS):
+        hook = hook_position(ep, k, float(np.asarray(door_angles)[k]))
+        out[k] = (np.linalg.norm(tcp[:2] - hook[:2]) <= IN_HANDLE_RADIUS
+                  and abs(tcp[2] - hook[2]) <= IN_HANDLE_DZ)
+    return out
+
+
+def update_handle_visits(visits: np.ndarray, inside: np.ndarray, now_inside: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Count the hand's entries into each handle: ``(visits, inside)`` after one step, where a
+    step that finds the hand in a handle it was not in adds one visit to that door."""
+    now_inside = np.asarray(now_inside, dtype=bool)
+    visits = np.asarray(visits, dtype=np.int64) + (now_inside & ~np.asarray(inside, dtype=bool))
+    return visits, now_inside.copy()
+
+
+def measure_handle_visits(visits: np.ndarray, ep: OpenDoorEpisode) -> dict[str, float]:
+    """``locked_tried``: how many of the locked doors' handles the hand has been in, and
+    ``locked_rehooks``: how often it came back into a locked handle it had already pulled (the
+    memory failure of this task: a locked door looks the same before and after its pull)."""
+    locked = np.asarray(visits, dtype=np.int64)[np.arange(N_DOORS) != ep.unlocked]
+    return {"locked_tried": float(np.count_nonzero(locked)),
+            "locked_rehooks": float(np.clip(locked - 1, 0, None).sum())}
+
+
 def _hook_euler(angle: float) -> np.ndarray:
     # XYZ Euler (pi, 0, c) is the hand pointing down turned by -c about the world z axis: a
     # third angle of +angle turns the fingers with the door (which turns by -angle)
@@ -229,8 +266,8 @@ class OpenDoorRules:
     """The task's rules on top of a simulator binding, shared by the ManiSkill task and the PyBullet twin.
 
     A binding mixes this class in before its simulator base class, provides ``door_angles()``
-    ((3,) hinge angles, radians, 0 = closed) and ``self.episode``, and locks the hinges by
-    :func:`door_limits` in its ``_apply_hidden``.
+    ((3,) hinge angles, radians, 0 = closed), ``tcp_pose_base()`` (its simulator base's) and
+    ``self.episode``, and locks the hinges by :func:`door_limits` in its ``_apply_hidden``.
     """
 
     N_SEARCH = N_DOORS
@@ -248,6 +285,24 @@ class OpenDoorRules:
     def definition_sample(self, rng: np.random.Generator, options: dict) -> OpenDoorEpisode:
         return sample_episode(rng, options)
 
+    def _reset_progress(self) -> None:
+        self.handle_visits = np.zeros(N_DOORS, dtype=np.int64)
+        self.in_handle = np.zeros(N_DOORS, dtype=bool)
+
+    def _after_control_step(self) -> None:
+        now = in_handles(base_to_world(self.tcp_pose_base()[0]), self.door_angles(), self.episode)
+        self.handle_visits, self.in_handle = update_handle_visits(self.handle_visits, self.in_handle, now)
+
+    def _task_vectors(self) -> dict[str, np.ndarray]:
+        return {"episode": self.episode.to_vector(), "handle_visits": self.handle_visits.astype(np.float64),
+                "in_handle": self.in_handle.astype(np.float64)}
+
+    def _set_task_vectors(self, vecs: dict[str, np.ndarray]) -> None:
+        self.episode = OpenDoorEpisode.from_vector(vecs["episode"])
+        # a state saved before the visits were kept restores with none counted
+        self.handle_visits = np.round(vecs.get("handle_visits", np.zeros(N_DOORS))).astype(np.int64)
+        self.in_handle = np.asarray(vecs.get("in_handle", np.zeros(N_DOORS))) > 0.5
+
     def visible_state(self) -> np.ndarray:
         """The doors' hinge angles (3) and the row's xy (2)."""
         ep = self.episode
@@ -257,15 +312,17 @@ class OpenDoorRules:
         return {"success": is_success(self.door_angles(), self.episode), "fail": False}
 
     def progress(self) -> dict[str, float]:
-        """:func:`measure_progress` of the doors' current angles; never a policy input."""
-        return measure_progress(self.door_angles(), self.episode)
+        """:func:`measure_progress` of the doors' current angles and :func:`measure_handle_visits`
+        of the hand's visits to the handles; never a policy input."""
+        return {**measure_progress(self.door_angles(), self.episode),
+                **measure_handle_visits(self.handle_visits, self.episode)}
 
     def expert_plan(self, order: np.ndarray) -> list[Waypoint]:
         """The waypoint plan for this episode and search ``order``."""
         return expert_plan(self.episode, order)
 
     def privileged_info(self) -> dict[str, Any]:
-        return {"unlocked": self.episode.unlocked}
+        return {"unlocked": self.episode.unlocked, "handle_visits": self.handle_visits.tolist()}
 
 
 # ----------------------------------------------------------------------------- hiding and evidence

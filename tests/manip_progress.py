@@ -9,15 +9,19 @@ TRIED = {"FindSoda": ("drawers_opened", 3), "UncoverBlocks": ("covers_lifted", 3
          "StackLego": ("blocks_tried", 2)}
 
 
-def assert_finished(task: str, progress: dict[str, float]) -> None:
+def assert_finished(task: str, progress: dict[str, float], longest: bool = False) -> None:
     """The expert succeeded: Block-Swap has both cubes placed and none left in the buffer,
-    Open-Door its unlocked door open all the way to the success angle, a search task at least
-    the right alternative tried and at most all of them."""
+    Open-Door its unlocked door open all the way to the success angle after at most the two
+    locked doors' handles, each pulled once, a search task at least the right alternative tried
+    and at most all of them. ``longest``: the right alternative was the expert's last, so every
+    one was tried (Open-Door: both locked handles, once each)."""
     name = task.split("/")[1].split("-")[0]
     if name == "BlockSwap":
         assert progress == {"parked": 0.0, "blocks_placed": 2.0}, progress
     elif name == "OpenDoor":
-        assert progress == {"door_opening": 1.0}, progress
+        assert set(progress) == {"door_opening", "locked_tried", "locked_rehooks"}, progress
+        assert progress["door_opening"] == 1.0 and progress["locked_rehooks"] == 0.0, progress
+        assert progress["locked_tried"] in ((2.0,) if longest else (0.0, 1.0, 2.0)), progress
     else:
         key, n = TRIED[name]
-        assert set(progress) == {key} and 1 <= progress[key] <= n, progress
+        assert set(progress) == {key} and (n if longest else 1) <= progress[key] <= n, progress

@@ -44,8 +44,10 @@ def test_open_door_collect_train_eval(tmp_path):
     (ep,) = r["episodes"]
     assert ep["seed"] == 1_000_000 and ep["failure"] is None and 1 <= ep["steps"] <= 12
     # how far it got, recorded per episode and averaged in the summary (the bench's table cell)
-    assert set(ep["progress"]) == {"door_opening_max", "door_opening_final"}
+    assert set(ep["progress"]) == {f"{k}_{s}" for k in ("door_opening", "locked_tried", "locked_rehooks")
+                                   for s in ("max", "final")}
     assert 0.0 <= ep["progress"]["door_opening_final"] <= ep["progress"]["door_opening_max"] <= 1.0
+    assert 0.0 <= ep["progress"]["locked_tried_final"] <= 2.0
     assert r["progress"] == {k: pytest.approx(v) for k, v in ep["progress"].items()}
     # the same rollout by hand: the evaluation ran this policy on this seed's episode; its
     # actions are end-effector targets in the demonstrations' range (raw in, raw out)

@@ -80,6 +80,36 @@ def test_open_door_progress_is_the_unlocked_doors_share_of_the_success_angle():
     assert OD.measure_progress([0, 0, -0.01], ep) == {"door_opening": 0.0}
 
 
+def test_open_door_counts_each_entry_into_a_handle_and_the_locked_rehooks():
+    ep = _episode(OD, unlocked=2)
+    closed = np.zeros(3)
+    hook0 = OD.hook_position(ep, 0)
+    inside = OD.in_handles(hook0, closed, ep)
+    assert inside.tolist() == [True, False, False]
+    # the edges of the handle's region, and the approach 6 cm above it, are outside
+    assert OD.in_handles(hook0 + [OD.IN_HANDLE_RADIUS - EPS, 0, 0], closed, ep)[0]
+    assert not OD.in_handles(hook0 + [OD.IN_HANDLE_RADIUS + EPS, 0, 0], closed, ep)[0]
+    assert not OD.in_handles(hook0 + [0, 0, OD.IN_HANDLE_DZ + EPS], closed, ep)[0]
+    assert not OD.in_handles(hook0 + [0, 0, OD.APPROACH_DZ], closed, ep).any()
+    # the unlocked door's handle moves with its door: the hand that swings it stays in it
+    swung = np.array([0.0, 0.0, 0.8])
+    assert OD.in_handles(OD.hook_position(ep, 2, 0.8), swung, ep).tolist() == [False, False, True]
+    assert not OD.in_handles(OD.hook_position(ep, 2, 0.0), swung, ep)[2]
+    # pull door 0, leave, pull door 1, come back to door 0, then open door 2
+    above = hook0 + [0, 0, OD.APPROACH_DZ]
+    path = [above, hook0, hook0, above, OD.hook_position(ep, 1), above, hook0, hook0, above,
+            OD.hook_position(ep, 2)]
+    visits, now = np.zeros(3, int), np.zeros(3, bool)
+    seen = []
+    for p in path:
+        visits, now = OD.update_handle_visits(visits, now, OD.in_handles(p, closed, ep))
+        seen.append(visits.tolist())
+    assert seen[2] == [1, 0, 0] and seen[4] == [1, 1, 0] and seen[-1] == [2, 1, 1]
+    assert OD.measure_handle_visits(visits, ep) == {"locked_tried": 2.0, "locked_rehooks": 1.0}
+    # the unlocked door's own visits are no rehook of a locked one
+    assert OD.measure_handle_visits([0, 0, 3], ep) == {"locked_tried": 0.0, "locked_rehooks": 0.0}
+
+
 # ------------------------------------------------------------------------------ Block-Swap
 def _block_swap(red_on_a):
     ep = _episode(BS, red_on_a=red_on_a)

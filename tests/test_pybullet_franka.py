@@ -104,7 +104,7 @@ def expert_episode(env, seed: int, options: dict | None = None, max_steps: int |
         if term or trunc or (max_steps is not None and steps >= max_steps):
             break
     return {"states": states, "phases": phases, "success": info["is_success"], "failure": info["failure"],
-            "steps": steps}
+            "steps": steps, "progress": env.unwrapped.progress()}
 
 
 def flat(state) -> np.ndarray:
@@ -445,6 +445,9 @@ def test_cross_simulator_phase_sequence(twins, task):
     assert twins(task).episode == ms_episode
     assert a["phases"] == b["phases"] and len(a["phases"]) >= 2
     assert a["success"] and b["success"]
+    # the same progress measures at the end: every alternative tried (the right one was last)
+    assert a["progress"] == b["progress"]
+    assert_finished(task, b["progress"], longest=True)
 
 
 # ------------------------------------------------------------------------------ camp-cli end to end

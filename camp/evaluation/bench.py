@@ -648,7 +648,9 @@ _PROGRESS_CELLS = (("coverage_max", "max coverage", "{:.2f}"),
                    ("buttons_probed_final", "buttons probed", "{:.1f}/3"),
                    ("holes_probed_final", "holes probed", "{:.1f}/3"),
                    ("blocks_tried_final", "blocks tried", "{:.1f}/2"),
-                   ("door_opening_max", "unlocked door opened", "{:.0%} of the way"))
+                   ("door_opening_max", "unlocked door opened", "{:.0%} of the way"),
+                   ("locked_tried_final", "locked handles pulled", "{:.1f}/2"),
+                   ("locked_rehooks_final", "re-pulls of a locked handle", "{:.2f} an episode"))
 
 
 def progress_cell(progress: dict[str, float]) -> str:
