@@ -198,29 +198,25 @@ IN_HANDLE_DZ = 0.02
 
 def in_handles(tcp_world: np.ndarray, door_angles: np.ndarray, ep: OpenDoorEpisode) -> np.ndarray:
     """(N_DOORS,) bool: whether the TCP (world frame) is in each door's handle."""
-    tcp = np.asarray(tcp_world, dtype=np.float64)
-    out = np.zeros(N_DOORS, dtype=bool)
-    for k in range(N_DOORS):
-        hook = hook_position(ep, k, float(np.asarray(door_angles)[k]))
-        out[k] = (np.linalg.norm(tcp[:2] - hook[:2]) <= IN_HANDLE_RADIUS
-                  and abs(tcp[2] - hook[2]) <= IN_HANDLE_DZ)
-    return out
+    tcp = np.asarray(tcp_world)
+    hooks = np.array([hook_position(ep, k, a) for k, a in enumerate(door_angles)])
+    return ((np.linalg.norm(hooks[:, :2] - tcp[:2], axis=1) <= IN_HANDLE_RADIUS)
+            & (np.abs(hooks[:, 2] - tcp[2]) <= IN_HANDLE_DZ))
 
 
 def update_handle_visits(visits: np.ndarray, inside: np.ndarray, now_inside: np.ndarray
                          ) -> tuple[np.ndarray, np.ndarray]:
     """Count the hand's entries into each handle: ``(visits, inside)`` after one step, where a
-    step that finds the hand in a handle it was not in adds one visit to that door."""
-    now_inside = np.asarray(now_inside, dtype=bool)
-    visits = np.asarray(visits, dtype=np.int64) + (now_inside & ~np.asarray(inside, dtype=bool))
-    return visits, now_inside.copy()
+    step that finds the hand in a handle it was not in (bool arrays of :func:`in_handles`) adds
+    one visit to that door."""
+    return visits + (now_inside & ~inside), now_inside
 
 
 def measure_handle_visits(visits: np.ndarray, ep: OpenDoorEpisode) -> dict[str, float]:
     """``locked_tried``: how many of the locked doors' handles the hand has been in, and
     ``locked_rehooks``: how often it came back into a locked handle it had already pulled (the
     memory failure of this task: a locked door looks the same before and after its pull)."""
-    locked = np.asarray(visits, dtype=np.int64)[np.arange(N_DOORS) != ep.unlocked]
+    locked = np.asarray(visits)[np.arange(N_DOORS) != ep.unlocked]
     return {"locked_tried": float(np.count_nonzero(locked)),
             "locked_rehooks": float(np.clip(locked - 1, 0, None).sum())}
 

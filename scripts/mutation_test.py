@@ -91,7 +91,8 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
                   ("find_soda", "open_door", "block_swap", "uncover_blocks", "button_lightbulb",
                    "probe_insert", "stack_lego")],
         "mutants": _m(f"{_MANIP}.find_soda", "update_status", "is_success", "soda_visible")
-        + _m(f"{_MANIP}.open_door", "is_success", "door_limits", "measure_progress")
+        + _m(f"{_MANIP}.open_door", "is_success", "door_limits", "measure_progress", "in_handles",
+             "update_handle_visits", "measure_handle_visits")
         + _m(f"{_MANIP}.block_swap", "rests_on", "is_success", "is_failure", "target_slot",
              "BlockSwapEpisode.start_slot", "measure_progress")
         + _m(f"{_MANIP}.uncover_blocks", "update_status", "block_visible", "is_success")
@@ -228,6 +229,10 @@ EQUIVALENT: dict[str, str] = {
     "camp.evaluation.rollouts.x_evaluate_policy__mutmut_102":
         "`Pool(None)` for `Pool(num_envs)`: a pool of `os.cpu_count()` processes runs the same "
         "episodes with the same seeds and threads, and the config records `num_envs` itself",
+    "memory_manip.open_door.x_in_handles__mutmut_26":
+        "`< IN_HANDLE_DZ` for `<=`: every hook is at the constant height HOOK_TCP_Z (0.112), and "
+        "neither 0.112 + 0.02 nor 0.112 - 0.02 is a float64, so no TCP height is exactly 0.02 "
+        "from it (the difference of two heights that close is exact); the two agree everywhere",
     "memory_manip.probe_insert.x_update_status__mutmut_17":
         "`bottom <= ENTERED_BOTTOM` for `<`: no float64 peg height z gives `z - 0.05` exactly "
         "`0.06 - 0.01` (that sum needs a bit z's binade does not have), so the two agree on "

@@ -86,10 +86,16 @@ def test_open_door_counts_each_entry_into_a_handle_and_the_locked_rehooks():
     hook0 = OD.hook_position(ep, 0)
     inside = OD.in_handles(hook0, closed, ep)
     assert inside.tolist() == [True, False, False]
-    # the edges of the handle's region, and the approach 6 cm above it, are outside
-    assert OD.in_handles(hook0 + [OD.IN_HANDLE_RADIUS - EPS, 0, 0], closed, ep)[0]
-    assert not OD.in_handles(hook0 + [OD.IN_HANDLE_RADIUS + EPS, 0, 0], closed, ep)[0]
+    # the region's edge belongs to it (a layout where a TCP exactly IN_HANDLE_RADIUS from the
+    # hook is a float: x = 0.046 - 0.02); beyond it, above it, and the approach are outside
+    edge_ep = OD.OpenDoorEpisode(0.07, 0.0, 2)
+    edge = OD.hook_position(edge_ep, 0) - [OD.IN_HANDLE_RADIUS, 0, 0]
+    assert np.linalg.norm(edge[:2] - OD.hook_position(edge_ep, 0)[:2]) == OD.IN_HANDLE_RADIUS
+    assert OD.in_handles(edge, closed, edge_ep).tolist() == [True, False, False]
+    assert not OD.in_handles(edge - [EPS, 0, 0], closed, edge_ep).any()
+    assert OD.in_handles(hook0 + [0, OD.IN_HANDLE_RADIUS - EPS, OD.IN_HANDLE_DZ - EPS], closed, ep)[0]
     assert not OD.in_handles(hook0 + [0, 0, OD.IN_HANDLE_DZ + EPS], closed, ep)[0]
+    assert not OD.in_handles(hook0 - [0, 0, OD.IN_HANDLE_DZ + EPS], closed, ep)[0]
     assert not OD.in_handles(hook0 + [0, 0, OD.APPROACH_DZ], closed, ep).any()
     # the unlocked door's handle moves with its door: the hand that swings it stays in it
     swung = np.array([0.0, 0.0, 0.8])
