@@ -1,6 +1,7 @@
-"""The checkpoints the repository ships (models/memory_t/<Task>/<method>/) load with today's code,
-record the task their folder names, and act in it: a change of the checkpoint format or of a
-policy's inference path that would strand them fails here, not in a newcomer's quickstart."""
+"""The checkpoints the repository ships (models/memory_t/<Task>/<method>/ and
+models/memory_manip/<Task>/<method>/) load with today's code, record the task their folder
+names, and act in it: a change of the checkpoint format or of a policy's inference path that
+would strand them fails here, not in a newcomer's quickstart."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.parent for p in (ROOT / "models" / "memory_t").glob("*/*/model.safetensors"))
+SHIPPED_MANIP = sorted(p.parent for p in (ROOT / "models" / "memory_manip").glob("*/*/model.safetensors"))
+MANIP_EVALS = ROOT / "docs" / "results" / "memory_manip" / "evals"
 
 
 def test_the_quickstart_task_ships_camp_and_dp():
@@ -54,6 +57,35 @@ def test_a_shipped_checkpoint_loads_and_acts_in_its_task(folder: Path):
         # the first push side and goal vary between episodes: it must at least go for the block
         # (the experts it imitates reach it within about 20 steps)
         assert _gap(sim) < min(start, 120.0), (start, _gap(sim))
+
+
+@pytest.mark.parametrize("folder", SHIPPED_MANIP, ids=lambda p: f"{p.parent.name}/{p.name}")
+def test_a_shipped_manip_checkpoint_replays_its_committed_first_episode(folder: Path):
+    """The first episode of the committed Table 2 evaluation, again: the same seed, outcome,
+    failure and length (the evaluation is deterministic on one thread), from the inference
+    weights alone."""
+    import torch
+
+    from camp.base import trained_obs_mode
+    from camp.evaluation import evaluate_policy
+    from camp.evaluation.rollouts import recorded_task
+
+    task = f"MemoryManip/{folder.parent.name}"
+    assert recorded_task(folder)["env_id"] == task
+    assert json.loads((folder / "config.json").read_text())["method"] == folder.name
+    assert not (folder / "model_raw.safetensors").exists()
+    committed = json.loads((MANIP_EVALS / f"{task.replace('/', '_')}__{folder.name}__320__s0.json")
+                           .read_text())["episodes"][0]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        res = evaluate_policy(str(folder), task, episodes=1, seed=0,
+                              obs_mode=trained_obs_mode(folder) or "state", progress=False)
+    finally:
+        torch.set_num_threads(threads)
+    (ep,) = res.to_dict()["episodes"]
+    assert {k: ep[k] for k in ("seed", "success", "failure", "steps")} == \
+        {k: committed[k] for k in ("seed", "success", "failure", "steps")}
 
 
 def test_the_quickstart_video_shows_an_episode_that_differs_and_says_how_often():
