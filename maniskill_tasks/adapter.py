@@ -44,6 +44,16 @@ def _to_numpy_tree(x: Any, drop_batch: bool) -> Any:
     return x[0] if drop_batch else x
 
 
+def _leaves_in_name_order(tree: dict, prefix: tuple = ()) -> list[tuple[tuple, np.ndarray]]:
+    """``(path, leaf)`` of a state tree, groups and leaves sorted by name as h5py lists them."""
+    out = []
+    for k in sorted(tree):
+        v = tree[k]
+        out += (_leaves_in_name_order(v, prefix + (k,)) if isinstance(v, dict)
+                else [(prefix + (k,), np.asarray(v).reshape(-1))])
+    return out
+
+
 def _to_batched_tree(x: Any) -> Any:
     if isinstance(x, dict):
         return {k: _to_batched_tree(v) for k, v in x.items()}
@@ -197,6 +207,25 @@ class ManiSkillAdapter(gym.Env):
     def privileged_info(self) -> dict:
         """The hidden variable(s) and task progress (for experts and tests; never for policies)."""
         return self.base_env.privileged_info()
+
+    def memory_targets(self, states: np.ndarray) -> dict[str, np.ndarray]:
+        """What a policy's memory has to hold, from flat ``env_states`` rows ``(S, D)`` of a
+        recording as :func:`camp.data.load_dataset` reads it (h5py lists groups in name order):
+        the task-state entries the rules name in ``MEMORY_KEYS`` (the search tasks' ``status``
+        of each alternative, Open-Door's ``handle_visits``); ``{}`` where they name none.
+        ``camp-cli probe`` asks whether a trained memory holds them."""
+        keys = tuple(getattr(self.base_env, "MEMORY_KEYS", ()))
+        if not keys:
+            return {}
+        layout, width = {}, 0
+        for path, leaf in _leaves_in_name_order(self.get_state()):
+            layout[path] = slice(width, width + leaf.size)
+            width += leaf.size
+        states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] != width:
+            raise ValueError(f"env_states rows of shape {states.shape[1:]}; {self.task_id}'s are "
+                             f"({width},): are these states of another task?")
+        return {k: states[:, layout[("task", k)]] for k in keys}
 
     def progress(self) -> dict[str, float]:
         """The task's progress measures now (drawers opened, cubes placed, ...; never for policies):

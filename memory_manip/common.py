@@ -153,6 +153,8 @@ class TriedCountProgress:
 
     PROGRESS_NAME: str
     status: np.ndarray
+    #: the task-state entries a policy's memory has to hold (``memory_targets`` of an env)
+    MEMORY_KEYS = ("status",)
 
     def progress(self) -> dict[str, float]:
         """``{PROGRESS_NAME: number of alternatives tried}``; never a policy input."""

@@ -269,6 +269,8 @@ class OpenDoorRules:
     N_SEARCH = N_DOORS
     HOME_FINGER_QPOS = HOME_FINGER_QPOS
     MAX_EPISODE_STEPS = MAX_EPISODE_STEPS
+    #: the task-state entries a policy's memory has to hold (``memory_targets`` of an env)
+    MEMORY_KEYS = ("handle_visits",)
     #: third-person camera (world frame) and its vertical field of view, the same in both simulators
     third_camera_eye = (0.3, -0.3, 0.6)
     third_camera_target = (0.0, 0.0, 0.05)

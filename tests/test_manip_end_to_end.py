@@ -70,3 +70,31 @@ def test_open_door_collect_train_eval(tmp_path):
             break
     env.close()
     assert (ep["success"], ep["steps"]) == (success, steps)
+
+
+def test_the_memory_targets_of_a_search_task_are_its_recorded_status(tmp_path):
+    """``camp-cli probe`` on a Memory-Manip task needs no columns: the env names what its memory
+    has to hold (here each drawer's status), read from the recording's own ``env_states``."""
+    import h5py
+
+    from camp.evaluation import memory_probe as mp
+    from camp.evaluation.demos import collect_demonstrations
+
+    task = "MemoryManip/FindSoda-v1"
+    demos = tmp_path / "fs.h5"
+    collect_demonstrations(task, 2, 0, demos, obs_mode="state", progress=False)
+    ds = load_dataset(demos, load_env_states=True)
+    targets = mp.memory_targets(task, [ep.env_states for ep in ds.episodes])
+    with h5py.File(demos, "r") as f:
+        recorded = np.concatenate([f[f"traj_{i}/env_states/task/status"][()] for i in range(2)])
+    assert list(targets) == ["status"]
+    np.testing.assert_array_equal(targets["status"], recorded)
+    assert recorded.max() >= 1  # the expert pulled at least the soda's drawer out
+    with pytest.raises(ValueError, match="another task"):
+        from camp import envs
+
+        env = envs.make_env(task)
+        try:
+            env.unwrapped.memory_targets(np.zeros((3, 5)))
+        finally:
+            env.close()
