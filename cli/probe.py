@@ -60,13 +60,15 @@ def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
 @click.option("--episodes", type=click.IntRange(min=1), default=40, show_default=True,
               help="Fresh expert demonstrations to hand over from (seeds 200,000 up).")
 @click.option("--after", type=click.IntRange(min=1), default=None,
-              help="Hand over once the hidden flags have changed this many times (default: "
-                   "the task's decision point, e.g. Multi-Goals' second region done).")
-@click.option("--budget", type=click.IntRange(min=1), default=200, show_default=True,
-              help="Policy steps after the handover.")
+              help="Hand over once the hidden state has changed this many times (default: "
+                   "the task's decision point, e.g. Multi-Goals' second region done, Find-Soda's "
+                   "first drawer found empty).")
+@click.option("--budget", type=click.IntRange(min=1), default=None,
+              help="Policy steps after the handover (default: 200 on Memory-T, a Memory-Manip "
+                   "search's whole episode limit).")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write a JSON report.")
 def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, after: int | None,
-             budget: int, out: str | None) -> None:
+             budget: int | None, out: str | None) -> None:
     """Teacher-force an expert's history into the policy, then let it decide where to go."""
     import json
 
@@ -79,7 +81,7 @@ def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, a
     if task_id is None:
         raise click.UsageError("the policy does not record its task: pass --task")
     obs_mode = trained_obs_mode(policy_dirs[0]) or "state"
-    what = HANDOVER_POINTS.get(task_id, (after, f"after {after} changes of the hidden flags"))[1]
+    what = HANDOVER_POINTS.get(task_id, (after, f"after {after} changes of the hidden state"))[1]
     click.echo(f"{task_id}: handing over at {what}; {episodes} fresh expert demonstrations")
     with tempfile.TemporaryDirectory() as tmp:
         demos = fresh_demos(task_id, episodes, tmp, obs_mode=obs_mode)

@@ -98,3 +98,38 @@ def test_the_memory_targets_of_a_search_task_are_its_recorded_status(tmp_path):
             env.unwrapped.memory_targets(np.zeros((3, 5)))
         finally:
             env.close()
+
+
+def test_handover_on_a_search_task_begins_after_the_first_drawer_found_empty(tmp_path):
+    """``camp-cli handover`` on Memory-Manip: a live state flattens as its recording does, the
+    handover point is the second status change (a drawer pulled, then shut again), and the
+    shipped Find-Soda CAMP takes over from there."""
+    from pathlib import Path
+
+    from camp import envs
+    from camp.evaluation import memory_probe as mp
+    from camp.evaluation.demos import collect_demonstrations
+
+    task = "MemoryManip/FindSoda-v1"
+    demos = tmp_path / "fs.h5"
+    collect_demonstrations(task, 3, mp.HANDOVER_SEED, demos, obs_mode="state", progress=False)
+    eps = list(load_dataset(demos, load_env_states=True))
+    env = envs.make_env(task, obs_mode="state", max_episode_steps=10_000)
+    ep = eps[0]
+    env.reset(seed=ep.seed)
+    np.testing.assert_allclose(mp.state_row(env.unwrapped.get_state()),
+                               mp._flat_states(ep.env_states)[0], atol=1e-6)
+    points = [mp.handover_step(env, e, 2) for e in eps]
+    for e, t in zip(eps, points):
+        if t is None:  # the soda was in the first drawer the expert pulled: nothing to decide
+            continue
+        env.reset(seed=e.seed)
+        for a in e.actions[:t]:
+            env.step(a)
+        assert sorted(env.unwrapped.base_env.status.tolist()) == [0, 0, 2]
+    env.close()
+    assert any(t is not None for t in points)
+    model = Path(__file__).resolve().parents[1] / "models" / "memory_manip" / "FindSoda-v1" / "camp"
+    out = mp.handover(load(model), task, eps, budget=5, obs_mode="state")
+    assert sum(out.values()) == 3
+    assert out["no handover point"] == sum(t is None for t in points)

@@ -85,6 +85,15 @@ def memory_targets(task_id: str, env_states: Sequence[Any], hidden: str | None =
     return {k: np.concatenate(v) for k, v in parts.items()}
 
 
+def state_row(state: Any) -> np.ndarray:
+    """One live ``env.get_state()`` as the flat row a recording stores: a Memory-T state is a
+    vector already; a Memory-Manip state is a tree, whose leaves a recording lists in h5py's name
+    order (sorted), which is the order ``memory_targets`` of those envs reads."""
+    if isinstance(state, dict):
+        return np.concatenate([state_row(state[k]) for k in sorted(state)])
+    return np.asarray(state, dtype=np.float64).reshape(-1)
+
+
 def _flat_states(states: Any) -> np.ndarray:
     if states is None:
         raise ValueError("the demonstrations have no env_states; collect them with camp-cli "
@@ -299,7 +308,7 @@ def probe_rollouts(est: Any, report: ProbeReport, trace: MemoryTrace,
         obs, _ = env.reset(seed=seed)
         policy.reset(seed=seed)
         while True:
-            states.append(np.asarray(env.unwrapped.get_state(), dtype=np.float64).reshape(-1))
+            states.append(state_row(env.unwrapped.get_state()))
             action = policy.act(obs)
             feats.append(policy.state["h"][0, -1].copy())  # top layer: what this step's code saw
             obs, _, term, trunc, _ = env.step(action)
@@ -356,20 +365,34 @@ def format_probe(report: ProbeReport) -> str:
 
 
 # --- handover -----------------------------------------------------------------------------------
-def _hidden_flags(env) -> np.ndarray:
-    targets = env.unwrapped.memory_targets(np.asarray(env.unwrapped.get_state()).reshape(1, -1))
-    return np.concatenate([np.asarray(v).reshape(-1) for v in targets.values()])
+def _hidden_now(env) -> np.ndarray:
+    """What the memory has to hold right now (the task's ``memory_targets``), as one vector."""
+    targets = env.unwrapped.memory_targets(state_row(env.unwrapped.get_state())[None])
+    return np.concatenate([np.asarray(v, dtype=np.float64).reshape(-1)
+                           for v in targets.values()] or [np.zeros(0)])
+
+
+def _hidden_changes(env, ep) -> bool:
+    """Whether the hidden state changes at all over demonstration ``ep`` (Multi-Goals' done
+    flags do; Swap's start positions never do, so there is no moment to hand over at)."""
+    env.reset(seed=ep.seed)
+    first = _hidden_now(env)
+    for a in ep.actions:
+        env.step(a)
+        if not np.array_equal(_hidden_now(env), first):
+            return True
+    return False
 
 
 def handover_step(env, ep, after: int) -> int | None:
-    """Steps of ``ep`` after which its hidden flags have changed ``after`` times (None if never
+    """Steps of ``ep`` after which its hidden state has changed ``after`` times (None if never
     within the episode, or only at its last step, where nothing is left to decide)."""
     env.reset(seed=ep.seed)
-    before = _hidden_flags(env)
+    before = _hidden_now(env)
     changes = 0
     for t, a in enumerate(ep.actions[:-1]):
         env.step(a)
-        now = _hidden_flags(env)
+        now = _hidden_now(env)
         if not np.array_equal(now, before):
             changes += 1
             before = now
@@ -389,34 +412,47 @@ def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
     return state
 
 
-#: task -> (changes of the hidden flags after which the policy takes over, what that moment is)
+#: the search tasks of Memory-Manip-Bench: each wrong alternative the expert tries changes its
+#: status twice (tried, then put back), so the second change is the first one found wrong
+_SEARCHES = {"FindSoda": "drawer", "UncoverBlocks": "cover", "ButtonLightbulb": "button",
+             "ProbeInsert": "hole", "StackLego": "block"}
+
+#: task -> (changes of the hidden state after which the policy takes over, what that moment is,
+#: policy steps it gets from there: Memory-T 200, a Memory-Manip search its whole episode limit)
 HANDOVER_POINTS = {
-    "MemoryT/MultiGoals-v0": (2, "the second region just done: only the third is right"),
-    "MemoryT/FindTrack-v1": (1, "the first track just tried: retrying it fails"),
-    "MemoryT/FindTrack-v0": (1, "the first track just tried: retrying it fails"),
+    "MemoryT/MultiGoals-v0": (2, "the second region just done: only the third is right", 200),
+    "MemoryT/FindTrack-v1": (1, "the first track just tried: retrying it fails", 200),
+    "MemoryT/FindTrack-v0": (1, "the first track just tried: retrying it fails", 200),
+    **{f"MemoryManip/{task}-v1": (2, f"the first {what} tried and found wrong: retrying it fails",
+                                  limit)
+       for (task, what), limit in zip(_SEARCHES.items(), (350, 400, 350, 450, 450))},
 }
 
 
 def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = None,
-             budget: int = 200, obs_mode: str = "keypoints") -> Counter:
-    """Outcomes of the policy taking over demonstrations at their decision point."""
+             budget: int | None = None, obs_mode: str = "keypoints") -> Counter:
+    """Outcomes of the policy taking over demonstrations at their decision point: ``after``
+    changes of the hidden state, then ``budget`` policy steps (defaults: the task's entry in
+    :data:`HANDOVER_POINTS`; a task without one needs ``after``, and gets 200 steps)."""
     from camp import envs
 
     if after is None:
         if task_id not in HANDOVER_POINTS:
             raise ValueError(f"{task_id} has no default handover point; give --after N (hand "
-                             f"over once the hidden flags have changed N times)")
+                             f"over once the hidden state has changed N times)")
         after = HANDOVER_POINTS[task_id][0]
+    if budget is None:
+        budget = HANDOVER_POINTS.get(task_id, (None, None, 200))[2]
     env = envs.make_env(task_id, obs_mode=obs_mode, max_episode_steps=10_000)
     if getattr(env.unwrapped, "memory_targets", None) is None:
         env.close()
         raise ValueError(f"{task_id} does not say what its memory holds, so it has no "
                          f"handover point")
     env.reset(seed=0)
-    if not _is_flags(_hidden_flags(env)):
+    if _hidden_now(env).size == 0 or (demos and not _hidden_changes(env, demos[0])):
         env.close()
         raise ValueError(f"{task_id}'s memory holds values that do not change within an episode "
-                         f"(not progress flags), so there is no moment to hand over at")
+                         f"(not progress), so there is no moment to hand over at")
     outcomes: Counter = Counter()
     try:
         for ep in demos:
