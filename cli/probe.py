@@ -81,8 +81,13 @@ def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, a
     if task_id is None:
         raise click.UsageError("the policy does not record its task: pass --task")
     obs_mode = trained_obs_mode(policy_dirs[0]) or "state"
-    what = HANDOVER_POINTS.get(task_id, (after, f"after {after} changes of the hidden state"))[1]
-    click.echo(f"{task_id}: handing over at {what}; {episodes} fresh expert demonstrations")
+    default = HANDOVER_POINTS.get(task_id)
+    after = after if after is not None or default is None else default[0]
+    budget = budget if budget is not None else (default[2] if default else 200)
+    what = (default[1] if default and after == default[0]
+            else f"after {after} changes of the hidden state")
+    click.echo(f"{task_id}: handing over at {what}, then {budget} policy steps; {episodes} fresh "
+               f"expert demonstrations")
     with tempfile.TemporaryDirectory() as tmp:
         demos = fresh_demos(task_id, episodes, tmp, obs_mode=obs_mode)
     report = {}

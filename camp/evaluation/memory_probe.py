@@ -413,9 +413,10 @@ def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
 
 
 #: the search tasks of Memory-Manip-Bench: each wrong alternative the expert tries changes its
-#: status twice (tried, then put back), so the second change is the first one found wrong
-_SEARCHES = {"FindSoda": "drawer", "UncoverBlocks": "cover", "ButtonLightbulb": "button",
-             "ProbeInsert": "hole", "StackLego": "block"}
+#: status twice (tried, then put back), so the second change is the first one found wrong (the
+#: right one stays tried: the episode ends in success before a second change)
+_SEARCHES = {"FindSoda": "drawer", "UncoverBlocks": "cover", "ProbeInsert": "hole",
+             "StackLego": "block"}
 
 #: task -> (changes of the hidden state after which the policy takes over, what that moment is,
 #: policy steps it gets from there: Memory-T 200, a Memory-Manip search its whole episode limit)
@@ -425,7 +426,10 @@ HANDOVER_POINTS = {
     "MemoryT/FindTrack-v0": (1, "the first track just tried: retrying it fails", 200),
     **{f"MemoryManip/{task}-v1": (2, f"the first {what} tried and found wrong: retrying it fails",
                                   limit)
-       for (task, what), limit in zip(_SEARCHES.items(), (350, 400, 350, 450, 450))},
+       for (task, what), limit in zip(_SEARCHES.items(), (350, 400, 450, 450))},
+    # a probe (pressed, released) changes a button's status twice whichever bulb it lit
+    "MemoryManip/ButtonLightbulb-v1": (2, "the first button probed and released: press it again "
+                                          "only if it lit the red bulb", 350),
 }
 
 
