@@ -212,8 +212,9 @@ class ManiSkillAdapter(gym.Env):
         """What a policy's memory has to hold, from flat ``env_states`` rows ``(S, D)`` of a
         recording as :func:`camp.data.load_dataset` reads it (h5py lists groups in name order):
         the task-state entries the rules name in ``MEMORY_KEYS`` (the search tasks' ``status``
-        of each alternative, Open-Door's ``handle_visits``); ``{}`` where they name none.
-        ``camp-cli probe`` asks whether a trained memory holds them."""
+        of each alternative, Open-Door's ``handle_visits``), and what the rules derive from the
+        task state (``derived_memory_targets``: Button-Lightbulb's buttons known to be wrong);
+        ``{}`` where they name none. ``camp-cli probe`` asks whether a trained memory holds them."""
         keys = tuple(getattr(self.base_env, "MEMORY_KEYS", ()))
         if not keys:
             return {}
@@ -225,7 +226,12 @@ class ManiSkillAdapter(gym.Env):
         if states.ndim != 2 or states.shape[1] != width:
             raise ValueError(f"env_states rows of shape {states.shape[1:]}; {self.task_id}'s are "
                              f"({width},): are these states of another task?")
-        return {k: states[:, layout[("task", k)]] for k in keys}
+        out = {k: states[:, layout[("task", k)]] for k in keys}
+        derive = getattr(self.base_env, "derived_memory_targets", None)
+        if derive is not None:
+            out.update(derive({path[1]: states[:, cols] for path, cols in layout.items()
+                               if path[0] == "task" and len(path) == 2}))
+        return out
 
     def progress(self) -> dict[str, float]:
         """The task's progress measures now (drawers opened, cubes placed, ...; never for policies):

@@ -219,6 +219,18 @@ class ButtonLightbulbRules(TriedCountProgress):
         self.status, self.held, repressed = update_progress(self.status, self.held, self.episode, self.depressions())
         self.repressed = self.repressed or repressed
 
+    @staticmethod
+    def derived_memory_targets(task: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """What the decision after a probe turns on, from rows of the task state (``status``,
+        ``episode``): ``known_wrong`` (S, 3), the buttons whose probe lit a grey-base bulb so far
+        (never to be pressed again), and ``red_found`` (S, 1), the red bulb's button probed. The
+        status says which buttons were probed, not what their bulbs showed: these do."""
+        target = np.array([ButtonLightbulbEpisode.from_vector(v).target_button for v in task["episode"]])
+        probed = np.round(task["status"]) == PROBED
+        is_target = np.arange(N_BUTTONS)[None] == target[:, None]
+        return {"known_wrong": (probed & ~is_target).astype(np.float64),
+                "red_found": (probed & is_target).any(1, keepdims=True).astype(np.float64)}
+
     def _task_vectors(self) -> dict[str, np.ndarray]:
         return {"episode": self.episode.to_vector(), "status": self.status.astype(np.float64),
                 "held": self.held.astype(np.float64), "repressed": np.array([float(self.repressed)])}

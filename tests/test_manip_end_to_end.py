@@ -133,3 +133,24 @@ def test_handover_on_a_search_task_begins_after_the_first_drawer_found_empty(tmp
     out = mp.handover(load(model), task, eps, budget=5, obs_mode="state")
     assert sum(out.values()) == 3
     assert out["no handover point"] == sum(t is None for t in points)
+
+
+def test_button_lightbulb_names_the_buttons_known_to_be_wrong(tmp_path):
+    """Button-Lightbulb's memory targets add what its status cannot say: which probes lit a
+    grey-base bulb (never press those again) and whether the red bulb's button was found."""
+    from camp.evaluation import memory_probe as mp
+    from camp.evaluation.demos import collect_demonstrations
+    from memory_manip.button_lightbulb import PROBED, ButtonLightbulbEpisode
+
+    task = "MemoryManip/ButtonLightbulb-v1"
+    demos = tmp_path / "bl.h5"
+    collect_demonstrations(task, 2, 0, demos, obs_mode="state", progress=False)
+    for ep in load_dataset(demos, load_env_states=True).episodes:
+        t = mp.memory_targets(task, [ep.env_states])
+        assert set(t) == {"status", "known_wrong", "red_found"}
+        target = ButtonLightbulbEpisode.from_vector(ep.env_states["task"]["episode"][0]).target_button
+        end = t["status"][-1]
+        assert t["red_found"][0, 0] == 0 and t["red_found"][-1, 0] == 1  # found by the end
+        assert t["known_wrong"][:, target].max() == 0  # the red bulb's button is never wrong
+        assert t["known_wrong"][-1].sum() == np.count_nonzero(end == PROBED) - 1
+        assert np.all(np.diff(t["known_wrong"], axis=0) >= 0)  # once known, known for good
