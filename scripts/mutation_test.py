@@ -97,7 +97,7 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
              "BlockSwapEpisode.start_slot", "measure_progress")
         + _m(f"{_MANIP}.uncover_blocks", "update_status", "block_visible", "is_success")
         + _m(f"{_MANIP}.button_lightbulb", "lit_bulbs", "update_progress", "is_success",
-             "ButtonLightbulbEpisode.target_button")
+             "ButtonLightbulbEpisode.target_button", "ButtonLightbulbRules.derived_memory_targets")
         + _m(f"{_MANIP}.probe_insert", "hole_under_peg", "peg_bottom", "update_status",
              "is_success", "hole_floors")
         + _m(f"{_MANIP}.stack_lego", "up_cos", "on_base", "update_status", "is_success"),

@@ -262,6 +262,25 @@ def test_button_success_is_a_long_press_of_the_target():
     assert not BL.is_success(ep, held)  # long presses of the wrong buttons
 
 
+
+def test_button_memory_targets_say_which_probes_were_wrong():
+    """``known_wrong``: probed (pressed and released) and not the red bulb's button; a button
+    only pressed, or the red bulb's button probed, is not; ``red_found``: the latter."""
+    ep = _button_episode()  # target button 1
+    assert ep.target_button == 1
+    vec = ep.to_vector()
+    u, d, pr = BL.UNTOUCHED, BL.DOWN_FIRST, BL.PROBED
+    status = np.array([[u, u, u], [pr, u, u], [pr, d, u], [pr, pr, u], [pr, pr, d], [pr, pr, pr]])
+    out = BL.ButtonLightbulbRules.derived_memory_targets(
+        {"status": status.astype(np.float64), "episode": np.tile(vec, (len(status), 1))})
+    assert out["known_wrong"].tolist() == [[0, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0],
+                                           [1, 0, 1]]
+    assert out["red_found"][:, 0].tolist() == [0, 0, 0, 1, 1, 1]
+    other = BL.ButtonLightbulbEpisode(ep.panel_x, ep.center_y, ep.mapping[2], ep.mapping)
+    out = BL.ButtonLightbulbRules.derived_memory_targets(
+        {"status": status[-1:].astype(np.float64), "episode": other.to_vector()[None]})
+    assert out["known_wrong"].tolist() == [[1, 1, 0]] and out["red_found"].tolist() == [[1]]
+
 # ------------------------------------------------------------------------------ Probe-Insert
 def _peg_in(ep, k, bottom):
     return np.array([*PI.hole_xy(ep, k), bottom + PI.PEG_HALF[2]])
