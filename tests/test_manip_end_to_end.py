@@ -133,6 +133,11 @@ def test_handover_on_a_search_task_begins_after_the_first_drawer_found_empty(tmp
     out = mp.handover(load(model), task, eps, budget=5, obs_mode="state")
     assert sum(out.values()) == 3
     assert out["no handover point"] == sum(t is None for t in points)
+    # a policy without a diffusion head's noise key (ACT) takes the expert's history too
+    act = load(model.parent / "act")
+    state = mp.teacher_forced_state(act, ep, 4, seed=ep.seed)
+    action, _ = act.predict({k: v[4] for k, v in ep.obs.items()}, state)
+    assert np.asarray(action).shape == (7,)
 
 
 def test_button_lightbulb_names_the_buttons_known_to_be_wrong(tmp_path):

@@ -405,7 +405,8 @@ def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
     """The policy's state after the demonstration's first ``upto`` steps: its memory remembers
     what the expert did, not what the policy would have done."""
     state = est.initial_state(1)
-    state["noise_key"][:] = seed  # as RolloutPolicy.reset(seed) keys it
+    if "noise_key" in state:  # a diffusion head's sampling noise (ACT samples none)
+        state["noise_key"][:] = seed  # as RolloutPolicy.reset(seed) keys it
     for t in range(upto):
         obs = {k: v[t] for k, v in ep.obs.items()}
         state = est.observe(obs["state"] if list(obs) == ["state"] else obs, ep.actions[t], state)
