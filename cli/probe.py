@@ -73,7 +73,7 @@ def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, a
     import json
 
     from camp.base import load, trained_obs_mode
-    from camp.evaluation.memory_probe import HANDOVER_POINTS, fresh_demos, handover as run
+    from camp.evaluation.memory_probe import fresh_demos, handover as run, handover_setting
     from camp.evaluation.memory_probe import write_json
 
     first = json.loads((_folder(policy_dirs[0]) / "config.json").read_text())
@@ -81,11 +81,7 @@ def handover(policy_dirs: tuple[str, ...], task_id: str | None, episodes: int, a
     if task_id is None:
         raise click.UsageError("the policy does not record its task: pass --task")
     obs_mode = trained_obs_mode(policy_dirs[0]) or "state"
-    default = HANDOVER_POINTS.get(task_id)
-    after = after if after is not None or default is None else default[0]
-    budget = budget if budget is not None else (default[2] if default else 200)
-    what = (default[1] if default and after == default[0]
-            else f"after {after} changes of the hidden state")
+    after, budget, what = handover_setting(task_id, after, budget)
     click.echo(f"{task_id}: handing over at {what}, then {budget} policy steps; {episodes} fresh "
                f"expert demonstrations")
     with tempfile.TemporaryDirectory() as tmp:

@@ -434,6 +434,18 @@ HANDOVER_POINTS = {
 }
 
 
+def handover_setting(task_id: str, after: int | None = None, budget: int | None = None
+                     ) -> tuple[int | None, int, str]:
+    """``(after, budget, what that moment is)`` with the task's defaults filled in (its entry
+    in :data:`HANDOVER_POINTS`; 200 policy steps for a task without one)."""
+    default = HANDOVER_POINTS.get(task_id)
+    after = after if after is not None or default is None else default[0]
+    budget = budget if budget is not None else (default[2] if default else 200)
+    what = (default[1] if default and after == default[0]
+            else f"after {after} changes of the hidden state")
+    return after, budget, what
+
+
 def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = None,
              budget: int | None = None, obs_mode: str = "keypoints") -> Counter:
     """Outcomes of the policy taking over demonstrations at their decision point: ``after``
@@ -441,13 +453,10 @@ def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = N
     :data:`HANDOVER_POINTS`; a task without one needs ``after``, and gets 200 steps)."""
     from camp import envs
 
+    after, budget, _ = handover_setting(task_id, after, budget)
     if after is None:
-        if task_id not in HANDOVER_POINTS:
-            raise ValueError(f"{task_id} has no default handover point; give --after N (hand "
-                             f"over once the hidden state has changed N times)")
-        after = HANDOVER_POINTS[task_id][0]
-    if budget is None:
-        budget = HANDOVER_POINTS.get(task_id, (None, None, 200))[2]
+        raise ValueError(f"{task_id} has no default handover point; give --after N (hand "
+                         f"over once the hidden state has changed N times)")
     env = envs.make_env(task_id, obs_mode=obs_mode, max_episode_steps=10_000)
     if getattr(env.unwrapped, "memory_targets", None) is None:
         env.close()
