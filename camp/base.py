@@ -474,8 +474,10 @@ class BasePolicy:
         inference weights, ``model_raw.safetensors``, ``normalizer.json``, ``meta.json``,
         ``history.json``).
 
-        ``inference_only`` leaves out the training weights and the history: the folder acts
-        exactly the same and is half the size (the checkpoints the repository ships).
+        ``inference_only`` leaves out the training weights and the per-step history (it keeps
+        the training summary, e.g. CAMP's ``L_rec`` before finetuning, which ``camp-cli probe``
+        reports): the folder acts exactly the same and is half the size (the checkpoints the
+        repository ships).
         """
         from safetensors.torch import save_file
 
@@ -489,7 +491,9 @@ class BasePolicy:
         if not inference_only:
             save_file({k: v.detach().cpu().contiguous() for k, v in self.raw_state_.items()},
                       str(path / "model_raw.safetensors"))
-            (path / "history.json").write_text(json.dumps(jsonable(self.history_)))
+        history = (self.history_ if not inference_only
+                   else {"metrics": [], "summary": (self.history_ or {}).get("summary", {})})
+        (path / "history.json").write_text(json.dumps(jsonable(history)))
         (path / "normalizer.json").write_text(json.dumps(self.normalizer_.to_dict(), indent=2))
         import camp
         import diffusers

@@ -97,3 +97,8 @@ def test_exported_policy_acts_the_same_and_is_smaller(tmp_path):
     a, _ = est.predict(obs, episode_start=[True])
     b, _ = shipped.predict(obs, episode_start=[True])
     np.testing.assert_array_equal(a, b)
+    # the summary (what `camp-cli probe` reports of a CAMP's training) ships; the per-step log not
+    assert est.history_["metrics"]
+    est.history_["summary"] = {"rec_loss_before_finetune": 1.25}
+    shipped = load(est.save(tmp_path / "ship2", inference_only=True))
+    assert shipped.history_ == {"metrics": [], "summary": {"rec_loss_before_finetune": 1.25}}
