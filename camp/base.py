@@ -237,8 +237,12 @@ class BasePolicy:
         """Print what the user should see after a verbose fit."""
 
     def _record(self, cfg: dict, spec: dict) -> dict[str, Any]:
-        return {"class": type(self).__name__, "method": self._method,
-                "params": self.get_params(), "config": cfg, "spec": spec}
+        from camp.policies import method_of
+
+        params = self.get_params()
+        return {"class": type(self).__name__,
+                "method": method_of(type(self).__name__, params) or self._method,
+                "params": params, "config": cfg, "spec": spec}
 
     def _prepare(self, dataset: Any) -> tuple[dict, dict, Normalizer, torch.nn.Module, Any]:
         """What a fit starts from: the resolved configuration, the data spec, the normalizer,

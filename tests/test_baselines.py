@@ -90,6 +90,20 @@ def test_fits_and_its_loss_falls(fitted, name):
     assert acts.shape == (2, 2)
 
 
+def test_a_checkpoint_names_its_variant(fitted, tmp_path):
+    """``config.json`` says ``dp-history``, not the class's ``dp`` (the shipped folders are
+    named by it); a plain DP and the ablations keep their names."""
+    from camp.policies import method_of
+
+    for name in ("dp-history", "ptp", "act"):
+        folder = fitted[name].save(tmp_path / name)
+        assert json.loads((folder / "config.json").read_text())["method"] == name
+    assert method_of("DiffusionPolicy", {"n_obs_steps": None}) == "dp"
+    assert method_of("CAMP", {"vq": False, "schedule": None}) == "camp-novq"
+    assert method_of("CAMP", {"vq": None, "schedule": "joint"}) == "camp-joint"
+    assert method_of("CAMP", {}) == "camp"
+
+
 def test_history_lengths(fitted):
     assert fitted["dp-history"].config_["n_obs_steps"] == 17
     assert type(fitted["dp-history"]) is camp.DiffusionPolicy

@@ -60,6 +60,19 @@ def policy_class(name: str) -> type:
     return getattr(importlib.import_module(POLICY_CLASSES[name]), name)
 
 
+def method_of(class_name: str, params: dict[str, Any]) -> str | None:
+    """The method name of an estimator of class ``class_name`` with ``params``: the most
+    specific variant of :data:`METHODS` whose defining parameters it has (``dp-history`` for a
+    ``DiffusionPolicy`` with 17 observations, ``camp-novq`` for a ``CAMP`` without VQ), so that a
+    checkpoint names the variant it is; None for a class with no method."""
+    best: str | None = None
+    for name, (cls, variant) in METHODS.items():
+        if cls == class_name and all(params.get(k) == v for k, v in variant.items()):
+            if best is None or len(variant) > len(METHODS[best][1]):
+                best = name
+    return best
+
+
 def method_class(method: str) -> type:
     """The policy class of a method name."""
     if method not in METHODS:
