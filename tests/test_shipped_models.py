@@ -33,7 +33,7 @@ def test_a_shipped_checkpoint_loads_and_acts_in_its_task(folder: Path):
     policy = load(folder)
     assert json.loads((folder / "config.json").read_text())["method"] == folder.name
     assert recorded_task(folder)["env_id"] == f"MemoryT/{folder.parent.name}"
-    # inference weights only: the training weights and the history stay out of the repository
+    # inference weights only: the training weights and the per-step history stay out of the repository
     assert not (folder / "model_raw.safetensors").exists()
     task = f"MemoryT/{folder.parent.name}"
     env = envs.make_env(task, obs_mode=trained_obs_mode(folder) or "state")
