@@ -38,14 +38,14 @@ def _track(env, seq: list[int], was_open: list[bool]) -> None:
 
 
 def _act(est, obs, state, env, budget: int, seq: list[int], was_open: list[bool]) -> str:
-    outcome = "time-out"
+    """Let the policy act up to ``budget`` steps; how the episode ended."""
     for _ in range(budget):
         action, state = est.predict(obs, state)
         obs, _, term, trunc, info = env.step(action)
         _track(env, seq, was_open)
         if term or trunc:
             return "success" if info.get("is_success") else (info.get("failure") or "truncated")
-    return outcome
+    return "time-out"
 
 
 def handover_demos(demos: Path | None, handovers: int) -> list:
