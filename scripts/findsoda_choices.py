@@ -24,28 +24,25 @@ from pathlib import Path
 TASK = "MemoryManip/FindSoda-v1"
 
 
-def _track(env, seq: list[int], was_open: list[bool]) -> None:
-    """Append a drawer to ``seq`` when it has just been pulled out."""
-    from memory_manip import find_soda as D
+class DrawerOrder:
+    """A step hook that appends a drawer to ``order`` each time it has just been pulled out."""
 
-    op = env.unwrapped.base_env.unwrapped.openings()
-    for k in range(D.N_DRAWERS):
-        if op[k] >= D.OPEN_OPENING and not was_open[k]:
-            seq.append(k)
-            was_open[k] = True
-        elif op[k] <= D.CLOSED_OPENING:
-            was_open[k] = False
+    def __init__(self):
+        from memory_manip import find_soda as D
 
+        self.order: list[int] = []
+        self._open = [False] * D.N_DRAWERS
 
-def _act(est, obs, state, env, budget: int, seq: list[int], was_open: list[bool]) -> str:
-    """Let the policy act up to ``budget`` steps; how the episode ended."""
-    for _ in range(budget):
-        action, state = est.predict(obs, state)
-        obs, _, term, trunc, info = env.step(action)
-        _track(env, seq, was_open)
-        if term or trunc:
-            return "success" if info.get("is_success") else (info.get("failure") or "truncated")
-    return "time-out"
+    def __call__(self, env) -> None:
+        from memory_manip import find_soda as D
+
+        op = env.unwrapped.base_env.unwrapped.openings()
+        for k in range(D.N_DRAWERS):
+            if op[k] >= D.OPEN_OPENING and not self._open[k]:
+                self.order.append(k)
+                self._open[k] = True
+            elif op[k] <= D.CLOSED_OPENING:
+                self._open[k] = False
 
 
 def handover_demos(demos: Path | None, handovers: int) -> list:
@@ -68,7 +65,8 @@ def record(policy: str, episodes: int, demos: list) -> dict:
     ``demos`` that has a decision point."""
     import camp
     from camp import envs
-    from camp.evaluation.memory_probe import handover_setting, handover_step, teacher_forced_state
+    from camp.evaluation.memory_probe import (act_until_done, handover_setting, handover_step,
+                                              replay_to_handover)
     from memory_manip import find_soda as D
 
     est = camp.load(policy)
@@ -82,24 +80,20 @@ def record(policy: str, episodes: int, demos: list) -> dict:
             state = est.initial_state(1)
             if "noise_key" in state:
                 state["noise_key"][:] = seed
-            seq, was_open = [], [False] * D.N_DRAWERS
-            outcome = _act(est, obs, state, env, D.MAX_EPISODE_STEPS, seq, was_open)
-            own.append({"seed": seed, "soda": soda(), "order": seq, "outcome": outcome})
+            drawers = DrawerOrder()
+            outcome = act_until_done(est, env, obs, state, D.MAX_EPISODE_STEPS, drawers)
+            own.append({"seed": seed, "soda": soda(), "order": drawers.order, "outcome": outcome})
         after, budget, _ = handover_setting(TASK)
         for ep in demos:
             upto = handover_step(env, ep, after)
             if upto is None:
                 continue
-            state = teacher_forced_state(est, ep, upto, seed=ep.seed)
-            obs, _ = env.reset(seed=ep.seed)
-            seq, was_open = [], [False] * D.N_DRAWERS
-            for a in ep.actions[:upto]:
-                obs, *_ = env.step(a)
-                _track(env, seq, was_open)
-            expert = list(seq)
-            outcome = _act(est, obs, state, env, budget, seq, was_open)
-            hand.append({"seed": int(ep.seed), "soda": soda(), "expert": expert, "order": seq,
-                         "outcome": outcome})
+            drawers = DrawerOrder()
+            obs, state = replay_to_handover(est, env, ep, upto, drawers)
+            expert = list(drawers.order)
+            outcome = act_until_done(est, env, obs, state, budget, drawers)
+            hand.append({"seed": int(ep.seed), "soda": soda(), "expert": expert,
+                         "order": drawers.order, "outcome": outcome})
     finally:
         env.close()
     return {"policy": policy, "own": own, "handover": hand}

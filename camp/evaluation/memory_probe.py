@@ -28,7 +28,7 @@ import json
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import torch
@@ -413,6 +413,38 @@ def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
     return state
 
 
+
+StepHook = Callable[[Any], None]
+
+
+def replay_to_handover(est: Any, env, ep, upto: int, on_step: StepHook | None = None
+                       ) -> tuple[Any, dict]:
+    """Put ``env`` where demonstration ``ep`` is after ``upto`` steps and the policy's memory
+    where the expert's history leaves it: ``(observation, policy state)`` to act from.
+    ``on_step(env)`` is called after each replayed step (to record what the expert did)."""
+    state = teacher_forced_state(est, ep, upto, seed=ep.seed)
+    obs, _ = env.reset(seed=ep.seed)
+    for a in ep.actions[:upto]:
+        obs, *_ = env.step(a)
+        if on_step is not None:
+            on_step(env)
+    return obs, state
+
+
+def act_until_done(est: Any, env, obs: Any, state: dict, budget: int,
+                   on_step: StepHook | None = None) -> str:
+    """Let the policy act up to ``budget`` steps from ``obs``; how the episode ended
+    (``success``, the task's failure kind, ``truncated`` or ``time-out``). ``on_step(env)`` is
+    called after each step."""
+    for _ in range(budget):
+        action, state = est.predict(obs, state)
+        obs, _, term, trunc, info = env.step(action)
+        if on_step is not None:
+            on_step(env)
+        if term or trunc:
+            return "success" if info.get("is_success") else (info.get("failure") or "truncated")
+    return "time-out"
+
 #: the search tasks of Memory-Manip-Bench: each wrong alternative the expert tries changes its
 #: status twice (tried, then put back), so the second change is the first one found wrong (the
 #: right one stays tried: the episode ends in success before a second change)
@@ -474,19 +506,8 @@ def handover(est: Any, task_id: str, demos: Sequence[Any], after: int | None = N
             if upto is None:
                 outcomes["no handover point"] += 1
                 continue
-            state = teacher_forced_state(est, ep, upto, seed=ep.seed)
-            obs, _ = env.reset(seed=ep.seed)
-            for a in ep.actions[:upto]:
-                obs, *_ = env.step(a)
-            outcome = "time-out"
-            for _ in range(budget):
-                action, state = est.predict(obs, state)
-                obs, _, term, trunc, info = env.step(action)
-                if term or trunc:
-                    outcome = "success" if info.get("is_success") else (info.get("failure")
-                                                                         or "truncated")
-                    break
-            outcomes[outcome] += 1
+            obs, state = replay_to_handover(est, env, ep, upto)
+            outcomes[act_until_done(est, env, obs, state, budget)] += 1
     finally:
         env.close()
     return outcomes
