@@ -7,8 +7,9 @@ An evaluation's failure kinds say how an episode ended (a repeated goal, a retri
 ``time-out`` otherwise; this splits the time-outs into a policy still pushing and one that has
 stopped: *at rest* means every block's centre of gravity moved less than ``--tol`` px over the
 last ``--window`` steps of a failed episode (the pusher may still dither there: its range is
-recorded). The episodes use the bench's evaluation seeds (1,000,000 + i) and the sampling-noise
-key of ``camp-cli eval``, so their outcomes are the committed evaluation's.
+recorded). The episodes use the evaluation seeds of ``camp-cli eval --seed S`` (1,000,000 + S + i;
+the bench passes a model's training seed as S) and its sampling-noise key, so their outcomes
+are the committed evaluation's.
 """
 
 from __future__ import annotations
@@ -35,24 +36,25 @@ def pusher_range(trail: np.ndarray, window: int = WINDOW) -> float:
     return float(np.ptp(trail[-window:, :2], axis=0).max())
 
 
-def record(policy: str, task: str, episodes: int, window: int = WINDOW, tol: float = TOL
-           ) -> dict:
+def record(policy: str, task: str, episodes: int, seed: int = 0, window: int = WINDOW,
+           tol: float = TOL) -> dict:
     """Per evaluation episode: its outcome, whether it ended at rest, the pusher's range then
     and the final block poses (to check against the committed evaluation)."""
     import camp
     from camp import envs
     from camp.evaluation.memory_probe import act_until_done
+    from camp.evaluation.rollouts import EVAL_SEED_OFFSET
 
     est = camp.load(policy)
     env = envs.make_env(task, obs_mode="keypoints")
     rows = []
     try:
         for i in range(episodes):
-            seed = 1_000_000 + i
-            obs, _ = env.reset(seed=seed)
+            ep_seed = EVAL_SEED_OFFSET + seed + i
+            obs, _ = env.reset(seed=ep_seed)
             state = est.initial_state(1)
             if "noise_key" in state:
-                state["noise_key"][:] = seed
+                state["noise_key"][:] = ep_seed
             trail: list[np.ndarray] = []
             sim = env.unwrapped.sim
 
@@ -62,14 +64,15 @@ def record(policy: str, task: str, episodes: int, window: int = WINDOW, tol: flo
 
             outcome = act_until_done(est, env, obs, state, 10_000, positions)
             t = np.array(trail)
-            rows.append({"seed": seed, "outcome": outcome, "steps": len(t),
+            rows.append({"seed": ep_seed, "outcome": outcome, "steps": len(t),
                          "at_rest": outcome != "success" and at_rest(t, window, tol),
                          "pusher_range": pusher_range(t, window),
                          "final_block_poses": [list(sim.block_pose(b))
                                                for b in range(len(sim.blocks))]})
     finally:
         env.close()
-    return {"policy": policy, "task": task, "window": window, "tol": tol, "episodes": rows}
+    return {"policy": policy, "task": task, "eval_seed": seed, "window": window, "tol": tol,
+            "episodes": rows}
 
 
 def summarize(rec: dict) -> dict:
@@ -85,11 +88,13 @@ def main() -> None:
     ap.add_argument("--policy", required=True, help="a saved Memory-T model folder")
     ap.add_argument("--task", required=True, help="for example MemoryT/FindTrack-v1")
     ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--seed", type=int, default=0, help="as camp-cli eval --seed (the bench: "
+                    "the model's training seed)")
     ap.add_argument("--window", type=int, default=WINDOW, help="last steps looked at")
     ap.add_argument("--tol", type=float, default=TOL, help="px a block may move and be at rest")
     ap.add_argument("--out", type=Path, help="where to write the record (JSON)")
     args = ap.parse_args()
-    rec = record(args.policy, args.task, args.episodes, args.window, args.tol)
+    rec = record(args.policy, args.task, args.episodes, args.seed, args.window, args.tol)
     rec["summary"] = summarize(rec)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
