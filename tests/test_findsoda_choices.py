@@ -3,23 +3,16 @@ second and third choices that docs/results/memory_manip/README.md quotes."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
+
+from project_scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("findsoda_choices",
-                                                  ROOT / "scripts" / "findsoda_choices.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_choices_count_each_decision_once():
-    fc = _script()
+    fc = load_script("findsoda_choices")
     eps = [
         {"soda": 0, "order": [0], "outcome": "success"},           # no second choice needed
         {"soda": 1, "order": [0, 1], "outcome": "success"},        # second choice right
@@ -38,7 +31,7 @@ def test_choices_count_each_decision_once():
 def test_a_shipped_policy_s_first_episode_matches_its_committed_evaluation():
     import torch
 
-    fc = _script()
+    fc = load_script("findsoda_choices")
     folder = ROOT / "models" / "memory_manip" / "FindSoda-v1" / "ptp"
     committed = json.loads((ROOT / "docs" / "results" / "memory_manip" / "evals" /
                             "MemoryManip_FindSoda-v1__ptp__320__s0.json").read_text())["episodes"][0]

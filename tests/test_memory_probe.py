@@ -9,7 +9,6 @@ policy's memory.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import subprocess
@@ -26,16 +25,10 @@ from camp.data import load_dataset
 from camp.evaluation import memory_probe as mp
 from camp.evaluation.demos import collect_demonstrations
 from cli.main import cli
+from project_scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 TASK = "MemoryT/MultiGoals-v0"
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -223,7 +216,7 @@ def test_cli_probe_and_handover(demos_and_model, tmp_path):
 def test_demo_depths_are_inside_the_regions(demos_and_model):
     """The settling expert leaves every region it finished well inside the 30 px line."""
     demos, _ = demos_and_model
-    depth = _script("multigoals_depth")
+    depth = load_script("multigoals_depth")
     d = depth.demo_depths(str(demos), 4)
     assert len(d) == 8  # two regions left behind per episode
     assert np.all(d < depth.DONE_RADIUS) and np.median(d) < 15

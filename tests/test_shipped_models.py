@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from project_scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted(p.parent for p in (ROOT / "models" / "memory_t").glob("*/*/model.safetensors"))
@@ -89,11 +90,7 @@ def test_a_shipped_manip_checkpoint_replays_its_committed_first_episode(folder: 
 
 
 def test_the_quickstart_video_shows_an_episode_that_differs_and_says_how_often():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("show_shipped", ROOT / "scripts" / "show_shipped.py")
-    show = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(show)
+    show = load_script("show_shipped")
     outcomes = {"camp": {10: False, 11: True, 12: True, 13: True},
                 "dp": {10: True, 11: True, 12: False, 13: False}}
     seed, why = show._video_seed(outcomes, ["camp", "dp"], None)

@@ -3,25 +3,17 @@ count docs/results/memory_t_cpu/README.md quotes for ACT."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
+from project_scripts import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("stalled_pushing",
-                                                  ROOT / "scripts" / "stalled_pushing.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_at_rest_looks_at_the_blocks_over_the_last_window_only():
-    sp = _script()
+    sp = load_script("stalled_pushing")
     t = np.zeros((300, 4))
     t[:, 0] = np.sin(np.arange(300)) * 10          # the pusher dithers
     t[:150, 2] = np.arange(150) * 3.0              # the block moved 3 px a step, then stopped
@@ -36,7 +28,7 @@ def test_at_rest_looks_at_the_blocks_over_the_last_window_only():
 def test_a_shipped_policy_s_first_episode_matches_its_committed_evaluation():
     import torch
 
-    sp = _script()
+    sp = load_script("stalled_pushing")
     committed = json.loads((ROOT / "docs" / "results" / "memory_t_cpu" / "evals" /
                             "MemoryT_FindTrack-v1__dp__320__s0.json").read_text())["episodes"][0]
     threads = torch.get_num_threads()
