@@ -65,8 +65,9 @@ def record(policy: str, episodes: int, demos: list) -> dict:
     ``demos`` that has a decision point."""
     import camp
     from camp import envs
-    from camp.evaluation.memory_probe import (act_until_done, handover_setting, handover_step,
-                                              replay_to_handover)
+    from camp.evaluation import EVAL_SEED_OFFSET
+    from camp.evaluation.memory_probe import (act_until_done, fresh_state, handover_setting,
+                                              handover_step, replay_to_handover)
     from memory_manip import find_soda as D
 
     est = camp.load(policy)
@@ -75,11 +76,9 @@ def record(policy: str, episodes: int, demos: list) -> dict:
     own, hand = [], []
     try:
         for i in range(episodes):
-            seed = 1_000_000 + i
+            seed = EVAL_SEED_OFFSET + i
             obs, _ = env.reset(seed=seed)
-            state = est.initial_state(1)
-            if "noise_key" in state:
-                state["noise_key"][:] = seed
+            state = fresh_state(est, seed)
             drawers = DrawerOrder()
             outcome = act_until_done(est, env, obs, state, D.MAX_EPISODE_STEPS, drawers)
             own.append({"seed": seed, "soda": soda(), "order": drawers.order, "outcome": outcome})

@@ -42,7 +42,7 @@ def record(policy: str, task: str, episodes: int, seed: int = 0, window: int = W
     and the final block poses (to check against the committed evaluation)."""
     import camp
     from camp import envs
-    from camp.evaluation.memory_probe import act_until_done
+    from camp.evaluation.memory_probe import act_until_done, fresh_state
     from camp.evaluation.rollouts import EVAL_SEED_OFFSET
 
     est = camp.load(policy)
@@ -52,9 +52,7 @@ def record(policy: str, task: str, episodes: int, seed: int = 0, window: int = W
         for i in range(episodes):
             ep_seed = EVAL_SEED_OFFSET + seed + i
             obs, _ = env.reset(seed=ep_seed)
-            state = est.initial_state(1)
-            if "noise_key" in state:
-                state["noise_key"][:] = ep_seed
+            state = fresh_state(est, ep_seed)
             trail: list[np.ndarray] = []
             sim = env.unwrapped.sim
 

@@ -401,17 +401,24 @@ def handover_step(env, ep, after: int) -> int | None:
     return None
 
 
+def fresh_state(est: Any, seed: int) -> dict:
+    """The policy's state at the start of episode ``seed``, its sampling noise keyed as
+    ``RolloutPolicy.reset(seed)`` keys it, so an episode run from here is the one
+    ``camp-cli eval`` ran on that seed (ACT samples no noise and has no key)."""
+    state = est.initial_state(1)
+    if "noise_key" in state:
+        state["noise_key"][:] = seed
+    return state
+
+
 def teacher_forced_state(est: Any, ep, upto: int, seed: int) -> dict:
     """The policy's state after the demonstration's first ``upto`` steps: its memory remembers
     what the expert did, not what the policy would have done."""
-    state = est.initial_state(1)
-    if "noise_key" in state:  # a diffusion head's sampling noise (ACT samples none)
-        state["noise_key"][:] = seed  # as RolloutPolicy.reset(seed) keys it
+    state = fresh_state(est, seed)
     for t in range(upto):
         obs = {k: v[t] for k, v in ep.obs.items()}
         state = est.observe(obs["state"] if list(obs) == ["state"] else obs, ep.actions[t], state)
     return state
-
 
 
 StepHook = Callable[[Any], None]
@@ -444,6 +451,7 @@ def act_until_done(est: Any, env, obs: Any, state: dict, budget: int,
         if term or trunc:
             return "success" if info.get("is_success") else (info.get("failure") or "truncated")
     return "time-out"
+
 
 #: the search tasks of Memory-Manip-Bench: each wrong alternative the expert tries changes its
 #: status twice (tried, then put back), so the second change is the first one found wrong (the
