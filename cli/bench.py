@@ -46,7 +46,8 @@ from cli import RESUME_HINT
                    "and evaluate nothing): a long run's results so far.")
 @click.option("--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Run the (task, method, seed) jobs on this many local worker processes (one "
-                   "OpenMP thread each), then write the table.")
+                   "OpenMP thread each), then write the table. A SIGTERM or Ctrl-C stops "
+                   "them too; they save their training state and the same command resumes.")
 @click.option("--shard", default=None, metavar="I/N",
               help="Be worker I of N (0-based): run the jobs j with j %% N == I, e.g. one per "
                    "machine sharing --out; then `--table-only` writes the table from what "

@@ -236,6 +236,48 @@ def test_sigterm_from_outside_stops_camp_cli_train_which_resumes(data, tmp_path)
     assert (run_dir / "checkpoint" / "model.safetensors").exists() and not (run_dir / FILE_NAME).exists()
 
 
+def test_sigterm_to_a_jobs_bench_reaches_its_workers_which_save(tmp_path):
+    """``camp-cli bench --jobs 2`` stopped by a SIGTERM to its own process (what ``kill PID``
+    or a scheduler sends; the workers are not in its reach) passes the stop to both workers:
+    each saves its training state, the bench waits for them, says how to resume and exits 130
+    with no worker left running."""
+    import subprocess
+    import sys
+    import time
+
+    cmd = [sys.executable, "-m", "cli.main", "bench", "--preset", "smoke", "--task",
+           "MemoryT/MultiGoals-v0", "--method", "dp", "--demos", "2", "--episodes", "1",
+           "--train-seed", "0", "--train-seed", "1", "--obs-mode", "keypoints", "--videos", "0",
+           "--set", "finetune_steps=100000", "--set", "log_every=10", "--jobs", "2",
+           "--out", str(tmp_path), "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, cwd=Path(__file__).parents[1])
+    runs = [tmp_path / "runs" / f"MemoryT_MultiGoals-v0__dp__2__s{seed}" for seed in (0, 1)]
+    deadline = time.monotonic() + 300
+    while not all((r / "metrics.jsonl").exists() and '"stage": "train"' in
+                  (r / "metrics.jsonl").read_text() for r in runs):
+        assert proc.poll() is None, proc.communicate()[0]
+        assert time.monotonic() < deadline, "the trainings never started"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    out = proc.communicate(timeout=300)[0]
+    assert proc.returncode == 130 and "the same command resumes" in out, out
+    for r in runs:
+        saved = torch.load(r / FILE_NAME, weights_only=True)
+        assert saved["stage"] == "head" and 0 < saved["step"] < 100000
+    workers = [c for c in Path("/proc").glob("[0-9]*/cmdline")
+               if b"--shard" in _read_or_empty(c) and str(tmp_path).encode() in _read_or_empty(c)]
+    assert not workers, "a worker outlived the bench"
+
+
+def _read_or_empty(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError:  # the process ended meanwhile
+        return b""
+
+
 @pytest.mark.parametrize("minutes", [None, 2.0])
 def test_the_state_is_saved_every_save_every_minutes(data, tmp_path, monkeypatch, minutes):
     """On a clock that moves a minute a reading, the state is written (to disk, by this one

@@ -399,6 +399,39 @@ def command_args(cfg: BenchConfig) -> list[str]:
     return args
 
 
+def wait_forwarding_stop(procs: list) -> list[int]:
+    """Wait for the worker processes and return their exit codes. A SIGTERM to this process is
+    passed on to every worker still running (each saves its training state, see
+    ``camp.train_state``), then they are waited for and the stop raised as KeyboardInterrupt;
+    without this a stopped ``--jobs`` bench would leave its workers running on their own.
+    Ctrl-C reaches the workers from the terminal itself, so SIGINT only waits for them."""
+    import signal
+    import threading
+
+    stop: list[int] = []
+
+    def forward_term(signum: int, frame: Any) -> None:
+        stop.append(signum)
+        for p in procs:
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+
+    if threading.current_thread() is not threading.main_thread():  # signals need the main one
+        return [p.wait() for p in procs]
+    old = {signal.SIGTERM: signal.signal(signal.SIGTERM, forward_term),
+           signal.SIGINT: signal.signal(signal.SIGINT, lambda signum, frame: stop.append(signum))}
+    try:
+        codes = [p.wait() for p in procs]
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+    if stop:
+        raise KeyboardInterrupt(f"bench stopped: its {len(procs)} workers were stopped too (a "
+                                f"training saves its state first; exit codes {codes}); the same "
+                                f"command resumes")
+    return codes
+
+
 def run_sharded(cfg: BenchConfig, n: int, progress: bool = False) -> dict:
     """Run the bench on ``n`` local worker processes (``camp-cli bench ... --shard i/n``, one
     OpenMP thread and, unless ``cfg.workers`` says otherwise, one evaluation process each),
@@ -418,11 +451,10 @@ def run_sharded(cfg: BenchConfig, n: int, progress: bool = False) -> dict:
                "--shard", f"{i}/{n}", *([] if progress else ["--quiet"])]
         procs.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
         _log(f"worker {i}/{n} started (log: {log.name})")
-    failed = []
-    for i, (p, log) in enumerate(procs):
-        if p.wait() != 0:
-            failed.append(i)
+    codes = wait_forwarding_stop([p for p, _ in procs])
+    for _, log in procs:
         log.close()
+    failed = [i for i, code in enumerate(codes) if code != 0]
     summary = run_bench(BenchConfig(**{**cfg.__dict__, "table_only": True, "shard": None}),
                         progress=False) if len(failed) < n else None
     if failed:
