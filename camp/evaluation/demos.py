@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
-from tqdm.auto import tqdm
+from camp.progress import progress_bar
 
 from camp import envs
 from camp.data import DatasetWriter, load_dataset, read_meta, stack_steps
@@ -188,7 +188,7 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
               "expert": type(expert).__name__}
     if action_noise > 0:
         source["action_noise"] = {"scale": float(action_noise), "correlation": NOISE_CORRELATION}
-    bar = tqdm(total=episodes, desc=f"collect {task_id}", unit="demo", disable=not progress)
+    bar = progress_bar(total=episodes, desc=f"collect {task_id}", unit="demo", disable=not progress)
     with DatasetWriter(out, env_id, rec_kwargs, max_steps, getattr(env.unwrapped, "control_mode", None),
                        source=source) as writer:
         while len(kept) < episodes and attempts < max_attempts:
@@ -294,7 +294,7 @@ def replay_episode(demos: str | Path, episode: int = 0, video: str | Path | None
     frames = [env.render()] if video else []
     errors = [state_difference(_get_state(env), _index(ep.env_states, 0))] if ep.env_states is not None else [0.0]
     success = False
-    for t in tqdm(range(ep.length), desc=f"replay episode {episode}", disable=not progress):
+    for t in progress_bar(range(ep.length), desc=f"replay episode {episode}", disable=not progress):
         obs, _, terminated, truncated, info = env.step(ep.actions[t])
         success = success or bool(info.get("is_success", False))
         if ep.env_states is not None:

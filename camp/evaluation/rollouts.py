@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
-from tqdm.auto import tqdm
+from camp.progress import progress_bar
 
 from camp import envs
 from camp.data import versions
@@ -359,7 +359,7 @@ def evaluate_policy(policy: Any, env_id: str, episodes: int = 50, seed: int = 0,
             raise ValueError(f"evaluation seeds {overlap[:5]} are demonstration seeds; choose another --seed")
     jobs = [(s, bool(video_dir) and i < n_videos) for i, s in enumerate(seeds)]
     t0 = time.time()
-    bar = tqdm(total=episodes, desc=f"eval {env_id}", unit="ep", disable=not progress)
+    bar = progress_bar(total=episodes, desc=f"eval {env_id}", unit="ep", disable=not progress)
     if num_envs > 1:
         threads = threads_per_env or max(1, (os.cpu_count() or 1) // num_envs)
         results = _run_parallel(policy, env_id, obs_mode, env_kwargs, jobs, video_dir,

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tqdm.auto import tqdm
+from camp.progress import progress_bar
 
 from camp.training import RunningMean, Trainer, adamw
 
@@ -67,8 +67,8 @@ class ACTTrainer(Trainer):
                 start = self._restore(saved, opt, sched, mean)
                 torch.set_rng_state(saved["dropout_rng"])
             net.train()
-            bar = tqdm(range(start, steps), desc="train act", disable=not self.verbose,
-                       leave=False, initial=start, total=steps)
+            bar = progress_bar(range(start, steps), desc="train act", disable=not self.verbose,
+                                   leave=False, initial=start, total=steps)
             for step in bar:
                 l1, kl = self.loss(self._random_steps())
                 loss = l1 + float(cfg["kl_weight"]) * kl

@@ -29,7 +29,7 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import torch
-from tqdm.auto import tqdm
+from camp.progress import progress_bar
 
 from camp.nn.memory import consistency_loss, reconstruction_loss
 from camp.nn.vq import perplexity, usage
@@ -132,8 +132,8 @@ class MemoryTrainer(HeadTrainer):
         if saved is not None and saved.get("complete"):
             return
         net.train()
-        bar = tqdm(range(start, steps), desc="pretrain memory", disable=not self.verbose,
-                   leave=False, initial=start, total=steps)
+        bar = progress_bar(range(start, steps), desc="pretrain memory", disable=not self.verbose,
+                           leave=False, initial=start, total=steps)
         for step in bar:
             h, idx, mask = self._memory_forward(self._sample_episodes())
             rec, cons = self._memory_losses(h, idx, mask)

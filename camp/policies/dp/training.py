@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import torch
-from tqdm.auto import tqdm
+from camp.progress import progress_bar
 
 from camp.data.flat import FlatData
 from camp.policies.dp.modeling import DiffusionNetwork
@@ -166,8 +166,8 @@ class HeadTrainer(Trainer):
             ema.load_state_dict(saved["ema"])
             self._restore_extra(saved)
         net.train()
-        bar = tqdm(range(start, steps), desc=f"train head ({stage})", disable=not self.verbose,
-                   leave=False, initial=start, total=steps)
+        bar = progress_bar(range(start, steps), desc=f"train head ({stage})",
+                           disable=not self.verbose, leave=False, initial=start, total=steps)
         for step in bar:
             batch = self._batch(step, frozen_steps)
             cond = net.condition(self._history_features(batch.pos, batch.frozen), batch.context)
