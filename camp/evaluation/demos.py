@@ -21,11 +21,11 @@ from pathlib import Path
 from typing import Any, Callable, Mapping
 
 import numpy as np
-from camp.progress import progress_bar
 
 from camp import envs
 from camp.data import DatasetWriter, load_dataset, read_meta, stack_steps
 from camp.evaluation.video import annotate, write_video
+from camp.progress import progress_bar
 
 
 def _reset_expert(expert: Any, seed: int) -> None:

@@ -24,11 +24,11 @@ from pathlib import Path
 from typing import Any, Iterable
 
 import numpy as np
-from camp.progress import progress_bar
 
 from camp import envs
 from camp.data import versions
 from camp.evaluation.video import annotate, write_video
+from camp.progress import progress_bar
 
 EVAL_SEED_OFFSET = 1_000_000
 

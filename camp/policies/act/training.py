@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from camp.progress import progress_bar
 
+from camp.progress import progress_bar
 from camp.training import RunningMean, Trainer, adamw
 
 
@@ -68,7 +68,7 @@ class ACTTrainer(Trainer):
                 torch.set_rng_state(saved["dropout_rng"])
             net.train()
             bar = progress_bar(range(start, steps), desc="train act", disable=not self.verbose,
-                                   leave=False, initial=start, total=steps)
+                               leave=False, initial=start, total=steps)
             for step in bar:
                 l1, kl = self.loss(self._random_steps())
                 loss = l1 + float(cfg["kl_weight"]) * kl

@@ -29,11 +29,11 @@ from __future__ import annotations
 from typing import Any, Sequence
 
 import torch
-from camp.progress import progress_bar
 
 from camp.nn.memory import consistency_loss, reconstruction_loss
 from camp.nn.vq import perplexity, usage
 from camp.policies.dp.training import HeadBatch, HeadTrainer
+from camp.progress import progress_bar
 from camp.training import RunningMean, adamw, cosine_schedule
 
 

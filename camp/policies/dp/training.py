@@ -23,10 +23,10 @@ from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import torch
-from camp.progress import progress_bar
 
 from camp.data.flat import FlatData
 from camp.policies.dp.modeling import DiffusionNetwork
+from camp.progress import progress_bar
 from camp.train_state import TrainState
 from camp.training import MetricLogger, RunningMean, Trainer, adamw, cosine_schedule
 
