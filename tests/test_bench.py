@@ -8,6 +8,7 @@ import json
 import numpy as np
 import pytest
 
+from camp.evaluation import difference_interval
 from camp.evaluation.bench import BenchConfig, markdown_table, run_bench
 
 
@@ -314,3 +315,39 @@ def test_workers_of_one_machine_collect_shared_demos_once(tmp_path):
         _collect_counted(demos, calls)
         assert calls.read_text().split()[-1] == str(os.getpid())
         assert len(load_dataset(demos)) == 2
+
+
+def test_table_says_per_task_leads_with_difference_intervals_and_the_averages(tmp_path):
+    from camp.evaluation.bench import summarize
+
+    counts = {"MemoryManip/FindSoda-v1": (45, 25), "MemoryManip/OpenDoor-v1": (20, 30),
+              "MemoryManip/StackLego-v1": (36, 34)}
+    for task, (k_camp, k_dp) in counts.items():
+        tag = task.replace("/", "_")
+        _fake_eval(tmp_path / "evals" / f"{tag}__camp__320__s0.json", k_camp, 50, {})
+        _fake_eval(tmp_path / "evals" / f"{tag}__dp__320__s0.json", k_dp, 50, {})
+    # a task only one of the two has run is left out of the comparison
+    _fake_eval(tmp_path / "evals" / "MemoryManip_BlockSwap-v1__camp__320__s0.json", 5, 50, {})
+    cfg = BenchConfig(suite="memory-manip", preset="cpu", out=tmp_path)
+    summary = summarize(tmp_path, list(counts) + ["MemoryManip/BlockSwap-v1"], ["camp", "dp"],
+                        [0], 320, cfg)
+    cmp = summary["comparison"]
+    assert set(cmp["tasks"]) == set(counts) and cmp["n_tasks"] == 3
+    soda = cmp["tasks"]["MemoryManip/FindSoda-v1"]
+    assert soda["difference"] == pytest.approx(0.4) and soda["decided"] == "ahead"
+    assert soda["ci95"] == pytest.approx(list(difference_interval(45, 50, 25, 50)))
+    assert cmp["tasks"]["MemoryManip/OpenDoor-v1"]["decided"] == "behind"
+    assert cmp["tasks"]["MemoryManip/StackLego-v1"]["decided"] == "open"
+    assert (cmp["a_ahead"], cmp["a_ahead_decided"], cmp["b_ahead_decided"]) == (2, 1, 1)
+    assert cmp["mean_a"] == pytest.approx((90 + 40 + 72) / 300)
+    assert cmp["mean_b"] == pytest.approx((50 + 60 + 68) / 300)
+    # the paper over the same three tasks: 62/48, 50/54, 72/54
+    assert cmp["paper_mean_a"] == pytest.approx((62 + 50 + 72) / 300)
+    assert cmp["paper_a_ahead"] == 2
+    table = (tmp_path / "summary.md").read_text()
+    assert "| MemoryManip/FindSoda-v1 | +40 [+22, +55] | camp ahead | +14 |" in table
+    assert "| MemoryManip/OpenDoor-v1 | -20 [-38, -0] | dp ahead | -4 |" in table
+    assert ("camp is ahead of dp on 2 of 3 tasks (1 with an interval above 0, 1 below); "
+            "averages camp 67.3, dp 59.3 (+8.0); the paper on the same tasks: ahead on 2 of 3, "
+            "61.3 against 52.0 (+9.3).") in table
+    assert json.loads((tmp_path / "summary.json").read_text())["comparison"]["n_tasks"] == 3

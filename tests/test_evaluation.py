@@ -13,8 +13,8 @@ import torch
 
 import pusht_tasks
 from needs import need
-from camp.evaluation import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult, evaluate_policy,
-                             wilson_interval)
+from camp.evaluation import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult, difference_interval,
+                             evaluate_policy, wilson_interval)
 from camp.evaluation.rollouts import rollout, summarize_progress
 
 
@@ -26,6 +26,20 @@ def test_wilson_interval_known_values():
     lo, hi = wilson_interval(50, 50)
     assert hi == pytest.approx(1.0) and 0.92 < lo < 0.95
 
+
+
+def test_difference_interval_matches_newcombes_published_values():
+    # Newcombe (1998), Statistics in Medicine 17, Table II, method 10 (hybrid score)
+    lo, hi = difference_interval(56, 70, 48, 80)
+    assert lo == pytest.approx(0.0524, abs=1e-4) and hi == pytest.approx(0.3339, abs=1e-4)
+    lo, hi = difference_interval(9, 10, 3, 10)
+    assert lo == pytest.approx(0.1705, abs=1e-4) and hi == pytest.approx(0.8090, abs=1e-4)
+    # swapping the two policies mirrors the interval; equal rates hold 0 symmetrically
+    assert difference_interval(3, 10, 9, 10) == pytest.approx((-0.8090, -0.1705), abs=1e-4)
+    lo, hi = difference_interval(0, 50, 0, 50)
+    assert lo == pytest.approx(-hi) and 0.05 < hi < 0.1
+    assert difference_interval(50, 50, 0, 50)[1] == 1.0  # never past 100 points
+    assert difference_interval(1, 0, 0, 5) == (-1.0, 1.0)  # no episodes: nothing known
 
 def test_evaluation_refuses_demonstration_seeds():
     with pytest.raises(ValueError, match="demonstration seeds"):

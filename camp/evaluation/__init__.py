@@ -8,7 +8,8 @@
 """
 
 from camp.evaluation.rollouts import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult,
-                                      evaluate_policy, rollout, wilson_interval)
+                                      difference_interval, evaluate_policy, rollout,
+                                      wilson_interval)
 
-__all__ = ["EVAL_SEED_OFFSET", "EpisodeResult", "EvalResult", "evaluate_policy", "rollout",
-           "wilson_interval"]
+__all__ = ["EVAL_SEED_OFFSET", "EpisodeResult", "EvalResult", "difference_interval",
+           "evaluate_policy", "rollout", "wilson_interval"]

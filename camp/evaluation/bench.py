@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from camp.data import json_path_for, load_dataset
-from camp.evaluation.rollouts import wilson_interval
+from camp.evaluation.rollouts import difference_interval, wilson_interval
 from camp.policies import check_methods, make_policy, method_params
 
 SUITES: dict[str, list[str]] = {
@@ -496,7 +496,8 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                            "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
                            "eval_episodes_per_seed": n_eps // len(rates),
                            "progress": _pool_progress(progress), "failures": failures,
-                           "n_episodes": n_eps, "rec_loss": _pool_progress(rec_losses),
+                           "n_success": n_succ, "n_episodes": n_eps,
+                           "rec_loss": _pool_progress(rec_losses),
                            "paper": PAPER_RESULTS.get(task, {}).get(method)}
         summary["tasks"][task] = row
     if cfg is not None:
@@ -505,10 +506,14 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         summary["overrides"] = dict(cfg.overrides)
         summary["action_noise"] = cfg.action_noise
         summary["command"] = f"camp-cli bench {args}"
+    if "camp" in methods and "dp" in methods:
+        summary["comparison"] = compare_methods(summary, "camp", "dp")
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     table = markdown_table(summary, methods)
     if cfg is not None and cfg.suite == "ablations":
         table = ablation_table(summary, methods) + "\n" + table
+    if summary.get("comparison", {}).get("tasks"):
+        table += "\n" + comparison_markdown(summary["comparison"])
     (out / "summary.md").write_text(table)
     try:
         plot_summary(summary, methods, out / "summary.png")
@@ -538,6 +543,64 @@ def _failure_kinds(result: dict) -> dict[str, int]:
     if rest > 0:
         kinds["time-out"] = rest
     return kinds
+
+
+def compare_methods(summary: dict, a: str, b: str) -> dict:
+    """``a`` against ``b`` on every task both have run: the difference of their pooled success
+    rates with its 95% interval (:func:`difference_interval`), whether the interval holds 0,
+    and over those tasks how many ``a`` leads and both averages beside the paper's (the paper's
+    claims are per-task leads and an average gap, so the table should say them, not a reader's
+    arithmetic)."""
+    tasks: dict[str, dict] = {}
+    for task, row in summary["tasks"].items():
+        ra, rb = row.get(a), row.get(b)
+        if ra is None or rb is None or "n_success" not in ra or "n_success" not in rb:
+            continue
+        d = ra["success_rate"] - rb["success_rate"]
+        lo, hi = difference_interval(ra["n_success"], ra["n_episodes"],
+                                     rb["n_success"], rb["n_episodes"])
+        paper_a, paper_b = ra.get("paper"), rb.get("paper")
+        tasks[task] = {"difference": d, "ci95": [lo, hi],
+                       "decided": "ahead" if lo > 0 else "behind" if hi < 0 else "open",
+                       "paper_difference": (None if paper_a is None or paper_b is None
+                                            else (paper_a - paper_b) / 100)}
+    out: dict[str, Any] = {"a": a, "b": b, "tasks": tasks}
+    if tasks:
+        rows = [summary["tasks"][t] for t in tasks]
+        out.update(n_tasks=len(tasks), a_ahead=sum(v["difference"] > 0 for v in tasks.values()),
+                   a_ahead_decided=sum(v["decided"] == "ahead" for v in tasks.values()),
+                   b_ahead_decided=sum(v["decided"] == "behind" for v in tasks.values()),
+                   mean_a=float(np.mean([r[a]["success_rate"] for r in rows])),
+                   mean_b=float(np.mean([r[b]["success_rate"] for r in rows])))
+        papers = [(r[a]["paper"], r[b]["paper"]) for r in rows
+                  if r[a].get("paper") is not None and r[b].get("paper") is not None]
+        if len(papers) == len(rows):
+            out.update(paper_mean_a=float(np.mean([p for p, _ in papers])) / 100,
+                       paper_mean_b=float(np.mean([q for _, q in papers])) / 100,
+                       paper_a_ahead=sum(p > q for p, q in papers))
+    return out
+
+
+def comparison_markdown(cmp: dict) -> str:
+    """The :func:`compare_methods` result as a per-task table of differences and a summary line."""
+    a, b = cmp["a"], cmp["b"]
+    lines = [f"| task | {a} - {b} (ours, 95%) | interval | paper |", "|---|---|---|---|"]
+    for task, v in cmp["tasks"].items():
+        lo, hi = v["ci95"]
+        paper = "-" if v["paper_difference"] is None else f"{100 * v['paper_difference']:+.0f}"
+        lines.append(f"| {task} | {100 * v['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] "
+                     f"| {dict(ahead=f'{a} ahead', behind=f'{b} ahead', open='holds 0')[v['decided']]}"
+                     f" | {paper} |")
+    n = cmp["n_tasks"]
+    line = (f"\n{a} is ahead of {b} on {cmp['a_ahead']} of {n} tasks ({cmp['a_ahead_decided']} "
+            f"with an interval above 0, {cmp['b_ahead_decided']} below); averages {a} "
+            f"{100 * cmp['mean_a']:.1f}, {b} {100 * cmp['mean_b']:.1f} "
+            f"({100 * (cmp['mean_a'] - cmp['mean_b']):+.1f})")
+    if "paper_mean_a" in cmp:
+        line += (f"; the paper on the same tasks: ahead on {cmp['paper_a_ahead']} of {n}, "
+                 f"{100 * cmp['paper_mean_a']:.1f} against {100 * cmp['paper_mean_b']:.1f} "
+                 f"({100 * (cmp['paper_mean_a'] - cmp['paper_mean_b']):+.1f})")
+    return "\n".join(lines) + line + ".\n"
 
 
 def ablation_table(summary: dict, methods: list[str]) -> str:

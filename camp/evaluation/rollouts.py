@@ -44,6 +44,22 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
+
+def difference_interval(successes_a: int, n_a: int, successes_b: int, n_b: int,
+                        z: float = 1.959964) -> tuple[float, float]:
+    """95% interval of the difference of two success rates, a - b (Newcombe's hybrid score
+    method, built from the two Wilson intervals): it stays inside [-1, 1] and is sound near 0%
+    and 100%, where the normal approximation's is not. Whether it holds 0 decides if one policy
+    is ahead of another on that task."""
+    if n_a == 0 or n_b == 0:
+        return (-1.0, 1.0)
+    p_a, p_b = successes_a / n_a, successes_b / n_b
+    lo_a, hi_a = wilson_interval(successes_a, n_a, z)
+    lo_b, hi_b = wilson_interval(successes_b, n_b, z)
+    d = p_a - p_b
+    return (max(-1.0, d - math.sqrt((p_a - lo_a) ** 2 + (hi_b - p_b) ** 2)),
+            min(1.0, d + math.sqrt((hi_a - p_a) ** 2 + (p_b - lo_b) ** 2)))
+
 @dataclass
 class EpisodeResult:
     """One evaluation episode. ``progress`` holds how far it got, where the task measures it
