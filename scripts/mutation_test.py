@@ -115,8 +115,9 @@ GROUPS: dict[str, dict] = {  # in the order they run: the quick ones first
     },
     "evaluation": {
         "files": ["camp/evaluation/rollouts.py"],
-        "mutants": _m("camp.evaluation.rollouts", "wilson_interval", "EvalResult.to_dict",
-                      "rollout", "_run_seeds", "_run_job", "evaluate_policy", "_as_rollout_policy"),
+        "mutants": _m("camp.evaluation.rollouts", "wilson_interval", "difference_interval",
+                      "EvalResult.to_dict", "rollout", "_run_seeds", "_run_job", "evaluate_policy",
+                      "_as_rollout_policy"),
         "tests": ["tests/test_evaluation.py"],
         "also_copy": ["models/memory_t"],
     },
