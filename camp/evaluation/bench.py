@@ -556,7 +556,8 @@ def compare_methods(summary: dict, a: str, b: str) -> dict:
         ra, rb = row.get(a), row.get(b)
         if ra is None or rb is None or "n_success" not in ra or "n_success" not in rb:
             continue
-        d = ra["success_rate"] - rb["success_rate"]
+        # pooled over the seeds, as the interval (the per-seed mean when they have as many episodes)
+        d = ra["n_success"] / ra["n_episodes"] - rb["n_success"] / rb["n_episodes"]
         lo, hi = difference_interval(ra["n_success"], ra["n_episodes"],
                                      rb["n_success"], rb["n_episodes"])
         paper_a, paper_b = ra.get("paper"), rb.get("paper")

@@ -44,7 +44,6 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-
 def difference_interval(successes_a: int, n_a: int, successes_b: int, n_b: int,
                         z: float = 1.959964) -> tuple[float, float]:
     """95% interval of the difference of two success rates, a - b (Newcombe's hybrid score
@@ -59,6 +58,7 @@ def difference_interval(successes_a: int, n_a: int, successes_b: int, n_b: int,
     d = p_a - p_b
     return (max(-1.0, d - math.sqrt((p_a - lo_a) ** 2 + (hi_b - p_b) ** 2)),
             min(1.0, d + math.sqrt((hi_a - p_a) ** 2 + (p_b - lo_b) ** 2)))
+
 
 @dataclass
 class EpisodeResult:
