@@ -554,7 +554,7 @@ def compare_methods(summary: dict, a: str, b: str) -> dict:
     tasks: dict[str, dict] = {}
     for task, row in summary["tasks"].items():
         ra, rb = row.get(a), row.get(b)
-        if ra is None or rb is None or "n_success" not in ra or "n_success" not in rb:
+        if ra is None or rb is None:
             continue
         # pooled over the seeds, as the interval (the per-seed mean when they have as many episodes)
         d = ra["n_success"] / ra["n_episodes"] - rb["n_success"] / rb["n_episodes"]
