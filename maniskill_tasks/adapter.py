@@ -213,10 +213,12 @@ class ManiSkillAdapter(gym.Env):
         recording as :func:`camp.data.load_dataset` reads it (h5py lists groups in name order):
         the task-state entries the rules name in ``MEMORY_KEYS`` (the search tasks' ``status``
         of each alternative, Open-Door's ``handle_visits``), and what the rules derive from the
-        task state (``derived_memory_targets``: Button-Lightbulb's buttons known to be wrong);
+        task state (``derived_memory_targets``: Button-Lightbulb's buttons known to be wrong,
+        Block-Swap's places A and B);
         ``{}`` where they name none. ``camp-cli probe`` asks whether a trained memory holds them."""
         keys = tuple(getattr(self.base_env, "MEMORY_KEYS", ()))
-        if not keys:
+        derive = getattr(self.base_env, "derived_memory_targets", None)
+        if not keys and derive is None:
             return {}
         layout, width = {}, 0
         for path, leaf in _leaves_in_name_order(self.get_state()):
@@ -227,7 +229,6 @@ class ManiSkillAdapter(gym.Env):
             raise ValueError(f"env_states rows of shape {states.shape[1:]}; {self.task_id}'s are "
                              f"({width},): are these states of another task?")
         out = {k: states[:, layout[("task", k)]] for k in keys}
-        derive = getattr(self.base_env, "derived_memory_targets", None)
         if derive is not None:
             out.update(derive({path[1]: states[:, cols] for path, cols in layout.items()
                                if path[0] == "task" and len(path) == 2}))

@@ -192,6 +192,13 @@ class BlockSwapRules:
     def privileged_info(self) -> dict[str, Any]:
         return {"red_on_a": self.episode.red_on_a, "slots": np.asarray(self.episode.slots).tolist()}
 
+    @staticmethod
+    def derived_memory_targets(task: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """What the placing moves turn on, from rows of the task state (``episode``):
+        ``places_ab`` (S, 4), the world xy of A then B. Once a cube has left its place nothing in
+        view says where that was, and the cubes must go back there within :data:`PLACE_TOL`."""
+        return {"places_ab": np.asarray(task["episode"], dtype=np.float64)[:, :4]}
+
 
 # ----------------------------------------------------------------------------- hiding and evidence
 #: the reset option that sets the hidden variable at the hiding stage: where A was

@@ -100,6 +100,26 @@ def test_the_memory_targets_of_a_search_task_are_its_recorded_status(tmp_path):
             env.close()
 
 
+def test_block_swap_names_the_places_its_memory_has_to_hold():
+    """Block-Swap's hidden variable is where A and B were: ``memory_targets`` reads them from a
+    flat state row (the recording's layout) as the episode's world xy, so ``camp-cli probe`` runs
+    on it without ``--hidden``."""
+    from camp import envs
+    from camp.evaluation.memory_probe import state_row
+
+    env = envs.make_env("MemoryManip/BlockSwap-v1")
+    try:
+        env.reset(seed=5)
+        u = env.unwrapped
+        got = u.memory_targets(state_row(u.get_state())[None])
+        slots = np.asarray(u.privileged_info()["slots"])
+    finally:
+        env.close()
+    assert list(got) == ["places_ab"]
+    np.testing.assert_allclose(got["places_ab"].reshape(2, 2), slots[:2])
+    assert abs(slots[0, 1] - slots[1, 1]) > 0.2  # A and B: the two regions, 28 cm apart
+
+
 def test_handover_on_a_search_task_begins_after_the_first_drawer_found_empty(tmp_path):
     """``camp-cli handover`` on Memory-Manip: a live state flattens as its recording does, the
     handover point is the second status change (a drawer pulled, then shut again), and the
