@@ -164,3 +164,60 @@ def test_float64_slot_weights_give_the_float32_loss():
     b = head.loss(actions, cond, torch.Generator().manual_seed(0), weights=w32.double())
     assert a.dtype == b.dtype == torch.float32
     torch.testing.assert_close(a, b)
+
+
+# --- obs_noise: training-time noise on named low-dim parts ------------------------------------
+def _two_part_dataset():
+    """The cue task with a second low-dim part, ``proprio``, that varies."""
+    import numpy as np
+
+    from camp.data import Dataset, Episode
+    from camp.synthetic import cue_dataset
+
+    eps = []
+    for i, ep in enumerate(cue_dataset(8, length=12).episodes):
+        t = len(ep.obs["state"])
+        proprio = np.stack([np.linspace(0, 1, t), np.full(t, 0.1 * i), np.cos(np.arange(t))], 1)
+        eps.append(Episode(obs={"state": ep.obs["state"], "proprio": proprio.astype(np.float32)},
+                           actions=ep.actions, success=True))
+    return Dataset(eps)
+
+
+@pytest.mark.parametrize("method", ["dp", "camp"])
+def test_obs_noise_reaches_only_the_named_part_of_what_the_head_sees(method):
+    """With ``obs_noise={"proprio": s}`` the head's features differ from the clean ones by
+    Gaussian noise of std ``s`` in the proprio columns and not at all elsewhere, also while
+    CAMP's encoders are frozen (where clean features would come from a cache)."""
+    from camp.policies import make_policy
+    from camp.training import MetricLogger
+
+    est = make_policy(method, preset="smoke", obs_noise={"proprio": 0.3}, seed=0)
+    cfg, spec, _, net, data = est._prepare(_two_part_dataset())
+    trainer = est._trainer(net, data, cfg, 0, MetricLogger(None, []), False)
+    lo, hi = data.lowdim_columns["proprio"]
+    assert (hi - lo) == 3 and data.lowdim_columns["state"] == (0, 2) and (lo, hi) == (2, 5)
+    if method == "camp":  # the warm-up's cache of clean features must not be what the head sees
+        trainer.feat_cache = net.obs_features(net.encode(data.lowdim, {})).detach()
+    pos = torch.arange(data.n_steps).repeat(20)
+    noisy = trainer._history_features(pos, frozen=True)[:, -1]
+    clean = net.obs_features(net.encode(data.lowdim[data.history[pos][:, -1]], {})).detach()
+    diff = noisy - clean
+    assert diff.shape[1] == hi and diff[:, :lo].abs().max() == 0  # identity encoder: the columns
+    assert diff[:, lo:hi].std().item() == pytest.approx(0.3, rel=0.1)
+    assert diff[:, lo:hi].mean().abs().item() < 0.03
+
+
+def test_obs_noise_off_is_the_clean_features_and_a_wrong_part_names_the_parts():
+    from camp.policies import make_policy
+    from camp.training import MetricLogger
+
+    est = make_policy("dp", preset="smoke", seed=0)
+    cfg, _, _, net, data = est._prepare(_two_part_dataset())
+    trainer = est._trainer(net, data, cfg, 0, MetricLogger(None, []), False)
+    assert trainer.obs_noise_std is None
+    pos = torch.arange(data.n_steps)
+    torch.testing.assert_close(trainer._history_features(pos, frozen=True)[:, -1],
+                               net.obs_features(net.encode(data.lowdim[pos], {})))
+    est = make_policy("dp", preset="smoke", obs_noise={"joints": 0.1}, seed=0)
+    with pytest.raises(ValueError, match=r"\['joints'\].*\['proprio', 'state'\]"):
+        est.fit(_two_part_dataset())

@@ -20,7 +20,7 @@ episode pairs the observation before action ``t`` with that action.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import numpy as np
@@ -136,6 +136,8 @@ class FlatData:
     history: torch.Tensor
     starts: np.ndarray
     lengths: np.ndarray
+    #: the columns of ``lowdim`` that each low-dimensional part fills, ``{key: (start, stop)}``
+    lowdim_columns: dict[str, tuple[int, int]] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -210,8 +212,13 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         offset += t_len
     if not acts:
         raise ValueError("the dataset holds no steps: every episode is empty")
+    columns, col = {}, 0
+    for k in lowdim_keys:
+        width = int(np.prod(obs_spec[k]["shape"]))
+        columns[k], col = (col, col + width), col + width
     return FlatData(
         lowdim=torch.cat(low).to(device), images={k: torch.cat(v).to(device) for k, v in imgs.items()},
         actions=torch.cat(acts).to(device), chunks=torch.cat(chunks).to(device),
         targets=torch.cat(targets).to(device) if targets else None,
-        history=torch.cat(hist).to(device), starts=np.asarray(starts), lengths=np.asarray(lengths))
+        history=torch.cat(hist).to(device), starts=np.asarray(starts), lengths=np.asarray(lengths),
+        lowdim_columns=columns)

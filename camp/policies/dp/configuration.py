@@ -37,6 +37,9 @@ _COMMON: dict[str, Any] = {
     "lowdim_encoder": "identity", "lowdim_feature_dim": 64, "image_feature_dim": 64,
     "encoder_width": 64, "num_keypoints": 32, "image_crop": 1.0,
     "image_size": None,
+    # training-time Gaussian noise on low-dim parts the head sees, {part: std in normalized
+    # units}; None: none
+    "obs_noise": None,
     # head
     "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
     "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,
@@ -72,6 +75,12 @@ def validate(cfg: dict[str, Any]) -> None:
                          f"{cfg['n_action_steps']}")
     if cfg["n_obs_steps"] < 1:
         raise ValueError(f"n_obs_steps must be >= 1, got {cfg['n_obs_steps']}")
+    noise = cfg.get("obs_noise")
+    if noise is not None:
+        if not isinstance(noise, dict) or not all(
+                isinstance(v, (int, float)) and v >= 0 for v in noise.values()):
+            raise ValueError(f"obs_noise must map observation parts to a std >= 0 (normalized "
+                             f"units), e.g. {{'proprio': 0.1}}; got {noise!r}")
     for k in ("warmup_steps", "finetune_steps"):
         if int(cfg[k]) < 0:
             raise ValueError(f"{k} must be >= 0, got {cfg[k]}")

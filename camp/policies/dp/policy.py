@@ -63,6 +63,11 @@ class DiffusionEstimator(BasePolicy):
         Image encoder: output size, first-stage channels (64 = ResNet-18), spatial-softmax
         keypoints, crop fraction (random in training, central at inference; 1 = none), and the
         side the images are resized to first (None: as recorded).
+    obs_noise
+        Training-time Gaussian noise on low-dim parts of the head's observations, ``{part:
+        std}`` in normalized units (each part spans ``[-1, 1]``), e.g. ``{"proprio": 0.1}``;
+        None: none. Against the copycat shortcut (the next target read off the hand's own
+        path, the scene ignored). Never at inference, never on a memory's inputs.
     horizon, n_action_steps
         Chunk length ``H`` and how many of its actions are executed before resampling.
     down_dims, step_embed_dim, kernel_size, n_groups
@@ -91,6 +96,7 @@ class DiffusionEstimator(BasePolicy):
     num_keypoints: int | None = None
     image_crop: float | None = None
     image_size: int | None = None
+    obs_noise: dict | None = None
     horizon: int | None = None
     n_action_steps: int | None = None
     down_dims: tuple | None = None

@@ -6,8 +6,8 @@ The head steps form one optimizer run with one cosine schedule. Parameter groups
 steps and gives the inference weights.
 
 A step draws ``batch_size`` samples (flat step indices); the condition is the observation
-features of each sample's history ``o_{t-n+1} .. o_t`` and a subclass's context (CAMP's memory
-code). While the encoders are frozen (CAMP's warm-up) the features come without gradients, or
+features of each sample's history ``o_{t-n+1} .. o_t`` (with ``obs_noise`` on its low-dim parts,
+where set: :func:`obs_noise_std`) and a subclass's context (CAMP's memory code). While the encoders are frozen (CAMP's warm-up) the features come without gradients, or
 from :attr:`HeadTrainer.feat_cache` when a subclass filled it.
 
 A subclass (:class:`camp.policies.camp.training.MemoryTrainer`) changes a step through
@@ -19,6 +19,7 @@ its own; anything a later step depends on must be in the saved state
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -29,6 +30,27 @@ from camp.policies.dp.modeling import DiffusionNetwork
 from camp.progress import progress_bar
 from camp.train_state import TrainState
 from camp.training import MetricLogger, RunningMean, Trainer, adamw, cosine_schedule
+
+
+def obs_noise_std(noise: dict[str, float] | None, data: FlatData) -> torch.Tensor | None:
+    """Per-column std ``(D_lowdim,)`` of the training-time noise on the low-dim observation,
+    from ``{part: std}`` (normalized units, where every part spans ``[-1, 1]``); None without.
+
+    Why: a policy that sees its own hand's recent path can often read the next target off it
+    and ignore the scene (the "copycat" shortcut of behaviour cloning from histories); noise on
+    the proprioception makes that cue unreliable, so the object poses have to carry the plan.
+    """
+    if not noise:
+        return None
+    unknown = sorted(set(noise) - set(data.lowdim_columns))
+    if unknown:
+        raise ValueError(f"obs_noise names {unknown}, which are not low-dimensional parts of "
+                         f"these observations; they are {sorted(data.lowdim_columns)}")
+    std = torch.zeros(data.lowdim.shape[1], dtype=data.lowdim.dtype, device=data.lowdim.device)
+    for key, value in noise.items():
+        lo, hi = data.lowdim_columns[key]
+        std[lo:hi] = float(value)
+    return std
 
 
 @dataclass
@@ -69,6 +91,7 @@ class HeadTrainer(Trainer):
                  logger: MetricLogger, verbose: bool, state: TrainState | None = None) -> None:
         super().__init__(net, data, cfg, seed, logger, verbose, state)
         self.feat_cache: torch.Tensor | None = None
+        self.obs_noise_std = obs_noise_std(cfg.get("obs_noise"), data)
 
     def _extra_state(self) -> dict[str, Any]:
         """What a subclass adds to the saved state of the head stage."""
@@ -108,17 +131,26 @@ class HeadTrainer(Trainer):
         """Add to the metrics of a log line."""
 
     def _history_features(self, pos: torch.Tensor, frozen: bool) -> torch.Tensor:
-        """Observation features ``(B, n_obs_steps, F)`` of the histories ending at ``pos``."""
+        """Observation features ``(B, n_obs_steps, F)`` of the histories ending at ``pos``,
+        with ``obs_noise`` on their low-dim parts where it is set."""
         net = self.net
         hist = self.data.history[pos]  # (B, n_obs)
-        if self.feat_cache is not None and frozen:
-            return self.feat_cache[hist]
-        if frozen:
-            with torch.no_grad():
-                feats = net.obs_features(self._encode(hist.reshape(-1), net.image_keys))
-            return feats.unflatten(0, hist.shape)
-        feats = net.obs_features(self._encode(hist.reshape(-1), net.image_keys))
+        if self.obs_noise_std is None:
+            if self.feat_cache is not None and frozen:
+                return self.feat_cache[hist]
+            encode = lambda: self._encode(hist.reshape(-1), net.image_keys)  # noqa: E731
+        else:
+            encode = lambda: self._encode_noisy(hist.reshape(-1), net.image_keys)  # noqa: E731
+        with torch.no_grad() if frozen else contextlib.nullcontext():
+            feats = net.obs_features(encode())
         return feats.unflatten(0, hist.shape)
+
+    def _encode_noisy(self, pos: torch.Tensor, keys: Sequence[str]) -> dict[str, torch.Tensor]:
+        """:meth:`_encode` with Gaussian noise of ``obs_noise_std`` on the low-dim columns."""
+        d = self.data
+        low = d.lowdim[pos]
+        low = low + torch.randn(low.shape, generator=self.gen).to(low) * self.obs_noise_std
+        return self.net.encode(low, {k: d.images[k][pos] for k in keys}, self.gen)
 
     # --- the stage ------------------------------------------------------------------------------
     def train_head(self, steps: int, frozen_steps: int = 0, memory_lr_scale: float = 1.0,
