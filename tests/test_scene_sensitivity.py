@@ -64,3 +64,22 @@ def test_a_shipped_policy_gives_a_sensitivity_per_step(tmp_path):
     out = ss.scene_sensitivity(est, load_dataset(demos).episodes, "state", [0, 2, 4, 6, 8, 10,
                                12, 14], 0, [0, 8], delta=5.0)
     assert list(out) == [0, 8] and all(np.isfinite(v[0]) and v[2] == 2 for v in out.values())
+
+
+def test_the_expert_s_first_grasp_is_on_the_cube_at_a():
+    """scripts/block_swap_first_grasp.py on the scripted expert: its grasps follow the cube on A
+    one for one (the trained policies' slopes of 0.1-0.3 are the README's evidence)."""
+    from camp import envs
+
+    fg = load_script("block_swap_first_grasp")
+    env = envs.make_env(fg.TASK, obs_mode="state")
+    try:
+        rows = fg.first_grasps(fg._Expert(env), env, range(1_000_001, 1_000_004))
+    finally:
+        env.close()
+    summary = fg.summarize(rows)
+    assert summary["grasps"] == 3 and summary["within_1p5cm"] == 3
+    assert summary["median_error_cm"] < 0.5
+    assert all(abs(s - 1.0) < 0.05 for s in summary["slope_xy"])
+    assert all(r["error_cm"] < 0.5 and abs(r["cube_b"][1] - r["cube_a"][1]) > 0.2 for r in rows)
+    assert fg.summarize(rows[:1]) == {"grasps": 1, "episodes": 1}
