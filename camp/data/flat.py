@@ -215,7 +215,8 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
     columns, col = {}, 0
     for k in lowdim_keys:
         width = int(np.prod(obs_spec[k]["shape"]))
-        columns[k], col = (col, col + width), col + width
+        columns[k] = (col, col + width)
+        col += width
     return FlatData(
         lowdim=torch.cat(low).to(device), images={k: torch.cat(v).to(device) for k, v in imgs.items()},
         actions=torch.cat(acts).to(device), chunks=torch.cat(chunks).to(device),

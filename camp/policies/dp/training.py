@@ -6,9 +6,10 @@ The head steps form one optimizer run with one cosine schedule. Parameter groups
 steps and gives the inference weights.
 
 A step draws ``batch_size`` samples (flat step indices); the condition is the observation
-features of each sample's history ``o_{t-n+1} .. o_t`` (with ``obs_noise`` on its low-dim parts,
-where set: :func:`obs_noise_std`) and a subclass's context (CAMP's memory code). While the encoders are frozen (CAMP's warm-up) the features come without gradients, or
-from :attr:`HeadTrainer.feat_cache` when a subclass filled it.
+features of each sample's history ``o_{t-n+1} .. o_t`` (with ``obs_noise`` on its low-dim
+parts, where set: :func:`obs_noise_std`) and a subclass's context (CAMP's memory code). While
+the encoders are frozen (CAMP's warm-up) the features come without gradients, or from
+:attr:`HeadTrainer.feat_cache` when a subclass filled it (never with ``obs_noise``).
 
 A subclass (:class:`camp.policies.camp.training.MemoryTrainer`) changes a step through
 :meth:`HeadTrainer._batch` (which samples, and the context and extra loss) and adds stages of
@@ -135,14 +136,11 @@ class HeadTrainer(Trainer):
         with ``obs_noise`` on their low-dim parts where it is set."""
         net = self.net
         hist = self.data.history[pos]  # (B, n_obs)
-        if self.obs_noise_std is None:
-            if self.feat_cache is not None and frozen:
-                return self.feat_cache[hist]
-            encode = lambda: self._encode(hist.reshape(-1), net.image_keys)  # noqa: E731
-        else:
-            encode = lambda: self._encode_noisy(hist.reshape(-1), net.image_keys)  # noqa: E731
+        if self.obs_noise_std is None and self.feat_cache is not None and frozen:
+            return self.feat_cache[hist]
+        encode = self._encode if self.obs_noise_std is None else self._encode_noisy
         with torch.no_grad() if frozen else contextlib.nullcontext():
-            feats = net.obs_features(encode())
+            feats = net.obs_features(encode(hist.reshape(-1), net.image_keys))
         return feats.unflatten(0, hist.shape)
 
     def _encode_noisy(self, pos: torch.Tensor, keys: Sequence[str]) -> dict[str, torch.Tensor]:
