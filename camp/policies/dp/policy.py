@@ -65,9 +65,10 @@ class DiffusionEstimator(BasePolicy):
         side the images are resized to first (None: as recorded).
     obs_noise
         Training-time Gaussian noise on low-dim parts of the head's observations, ``{part:
-        std}`` in normalized units (each part spans ``[-1, 1]``), e.g. ``{"proprio": 0.1}``;
-        None: none. Against the copycat shortcut (the next target read off the hand's own
-        path, the scene ignored). Never at inference, never on a memory's inputs.
+        std}`` in normalized units (each part spans ``[-1, 1]``), e.g. ``{"proprio": 0.1}``,
+        or a part's columns alone, ``{"state[0:2]": 0.1}``; None: none. Against the copycat
+        shortcut (the next target read off the hand's own path, the scene ignored). Never at
+        inference, never on a memory's inputs.
     horizon, n_action_steps
         Chunk length ``H`` and how many of its actions are executed before resampling.
     down_dims, step_embed_dim, kernel_size, n_groups

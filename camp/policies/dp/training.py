@@ -21,6 +21,7 @@ its own; anything a later step depends on must be in the saved state
 from __future__ import annotations
 
 import contextlib
+import re
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -36,6 +37,8 @@ from camp.training import MetricLogger, RunningMean, Trainer, adamw, cosine_sche
 def obs_noise_std(noise: dict[str, float] | None, data: FlatData) -> torch.Tensor | None:
     """Per-column std ``(D_lowdim,)`` of the training-time noise on the low-dim observation,
     from ``{part: std}`` (normalized units, where every part spans ``[-1, 1]``); None without.
+    A key ``"part[i:j]"`` names columns ``i .. j-1`` of a part alone (Push-T's ``"state[0:2]"``
+    is the pusher's position, the rest of the state the blocks).
 
     Why: a policy that sees its own hand's recent path can often read the next target off it
     and ignore the scene (the "copycat" shortcut of behaviour cloning from histories); noise on
@@ -43,15 +46,33 @@ def obs_noise_std(noise: dict[str, float] | None, data: FlatData) -> torch.Tenso
     """
     if not noise:
         return None
-    unknown = sorted(set(noise) - set(data.lowdim_columns))
-    if unknown:
-        raise ValueError(f"obs_noise names {unknown}, which are not low-dimensional parts of "
-                         f"these observations; they are {sorted(data.lowdim_columns)}")
     std = torch.zeros(data.lowdim.shape[1], dtype=data.lowdim.dtype, device=data.lowdim.device)
     for key, value in noise.items():
-        lo, hi = data.lowdim_columns[key]
+        lo, hi = _noise_columns(key, data.lowdim_columns)
         std[lo:hi] = float(value)
     return std
+
+
+_SLICE = re.compile(r"^(?P<part>[^\[\]]+)\[(?P<i>\d*):(?P<j>\d*)\]$")
+
+
+def _noise_columns(key: str, columns: dict[str, tuple[int, int]]) -> tuple[int, int]:
+    """The flat low-dim columns ``[lo, hi)`` that an ``obs_noise`` key names."""
+    m = _SLICE.match(key)
+    part = m["part"] if m else key
+    if part not in columns:
+        raise ValueError(f"obs_noise names {key!r}, which is not a low-dimensional part of these "
+                         f"observations; they are {sorted(columns)} (a part's columns alone: "
+                         f"'part[i:j]')")
+    lo, hi = columns[part]
+    if not m:
+        return lo, hi
+    i = int(m["i"]) if m["i"] else 0
+    j = int(m["j"]) if m["j"] else hi - lo
+    if not 0 <= i < j <= hi - lo:
+        raise ValueError(f"obs_noise key {key!r}: {part!r} has {hi - lo} columns, so the slice "
+                         f"must satisfy 0 <= i < j <= {hi - lo}")
+    return lo + i, lo + j
 
 
 @dataclass
