@@ -48,7 +48,7 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from camp.data.flat import build_flat_data, dataset_spec, fit_normalizer
+from camp.data.flat import build_flat_data, dataset_spec, fit_normalizer, relative_reference
 from camp.data.normalize import Normalizer
 from camp.train_state import TrainState, fingerprint
 from camp.training import MetricLogger, Trainer
@@ -252,13 +252,19 @@ class BasePolicy:
         ds = self._load_dataset(dataset)
         spec = self._data_spec(ds, cfg)
         episodes = [ep for ep in ds.episodes if len(ep.actions) > 0]
-        normalizer = fit_normalizer(episodes, spec["lowdim_keys"])
+        relative = relative_reference(cfg.get("relative_actions"), spec["obs"],
+                                      spec["lowdim_keys"], spec["action_dim"])
+        if relative is not None:  # only then: the fingerprints of other runs stay as they were
+            spec["relative_reference"] = list(relative)
+        normalizer = fit_normalizer(episodes, spec["lowdim_keys"], relative,
+                                    int(cfg.get("horizon", 1)))
         spec["target_dims"] = [int(d) for d in normalizer.varying("action").tolist() or [0]]
         spec["env_id"] = getattr(ds, "env_id", None)
         spec["env_kwargs"] = jsonable(getattr(ds, "env_kwargs", {}) or {})
         net = self._build_network(cfg, spec, device)
         data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
-                               normalizer, cfg["horizon"], cfg["n_obs_steps"], net, device)
+                               normalizer, cfg["horizon"], cfg["n_obs_steps"], net, device,
+                               relative)
         return cfg, spec, normalizer, net, data
 
     def fit(self, dataset: Any, run_dir: str | Path | None = None,

@@ -226,13 +226,14 @@ def test_obs_noise_off_is_the_clean_features_and_a_wrong_part_names_the_parts():
 def test_obs_noise_on_a_slice_of_a_part_reaches_only_those_columns():
     """``"proprio[1:3]"`` noises the part's second and third columns alone; a slice outside
     the part is refused with the part's width."""
-    from camp.policies.dp.training import _noise_columns, obs_noise_std
+    from camp.data.flat import part_columns
+    from camp.policies.dp.training import obs_noise_std
     from camp.policies import make_policy
 
     est = make_policy("dp", preset="smoke", seed=0)
     data = est._prepare(_two_part_dataset())[-1]
     std = obs_noise_std({"proprio[1:3]": 0.2, "state[:1]": 0.1}, data)
     assert std.tolist() == pytest.approx([0.1, 0, 0, 0.2, 0.2])
-    assert _noise_columns("proprio[1:]", data.lowdim_columns) == (3, 5)
+    assert part_columns("proprio[1:]", data.lowdim_columns, "obs_noise") == (3, 5)
     with pytest.raises(ValueError, match=r"'proprio' has 3 columns"):
         obs_noise_std({"proprio[2:4]": 0.1}, data)

@@ -16,10 +16,19 @@ episode pairs the observation before action ``t`` with that action.
   learns the expert's correction, a memory remembers what the robot really did.
 * Observation history at ``t``: ``o_{t-n+1} .. o_t``, before the episode start padded with
   ``o_0``.
+* Relative chunks (``relative_actions="proprio[0:3]"``, a diffusion head's option): the chunk's
+  first ``j - i`` action dimensions minus those observation columns at ``t`` (for a Franka
+  task the TCP target minus the TCP now), normalized by statistics of their own (the
+  normalizer's ``"chunk"`` key). Why: with absolute targets a head that under-weights a
+  small-ranged object column (a peg whose start varies over 8% of its column) lands its
+  grasp beside the object whatever it replans; with targets relative to the hand, the same
+  shortfall only slows the approach, since each replan closes part of the remaining gap. The
+  memory's inputs and targets stay the absolute executed actions.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -112,15 +121,95 @@ def dataset_spec(episodes: Sequence[Any], obs_keys: Sequence[str] | None) -> dic
             "n_steps": int(sum(lengths))}
 
 
-def fit_normalizer(episodes: Sequence[Any], lowdim_keys: Sequence[str]) -> Normalizer:
+_PART_SLICE = re.compile(r"^(?P<part>[^\[\]]+)\[(?P<i>\d*):(?P<j>\d*)\]$")
+
+
+def lowdim_columns(obs_spec: dict, lowdim_keys: Sequence[str]) -> dict[str, tuple[int, int]]:
+    """The columns ``[start, stop)`` of the flat low-dim observation that each part fills."""
+    columns, col = {}, 0
+    for k in lowdim_keys:
+        width = int(np.prod(obs_spec[k]["shape"]))
+        columns[k] = (col, col + width)
+        col += width
+    return columns
+
+
+def part_columns(key: str, columns: dict[str, tuple[int, int]], setting: str
+                 ) -> tuple[int, int]:
+    """The flat low-dim columns ``[lo, hi)`` that ``key`` names: a part (``"proprio"``) or some
+    of its columns (``"proprio[0:3]"``); ``setting`` names the option in the errors."""
+    m = _PART_SLICE.match(key)
+    part = m["part"] if m else key
+    if part not in columns:
+        raise ValueError(f"{setting} names {key!r}, which is not a low-dimensional part of these "
+                         f"observations; they are {sorted(columns)} (a part's columns alone: "
+                         f"'part[i:j]')")
+    lo, hi = columns[part]
+    if not m:
+        return lo, hi
+    i = int(m["i"]) if m["i"] else 0
+    j = int(m["j"]) if m["j"] else hi - lo
+    if not 0 <= i < j <= hi - lo:
+        raise ValueError(f"{setting} key {key!r}: {part!r} has {hi - lo} columns, so the slice "
+                         f"must satisfy 0 <= i < j <= {hi - lo}")
+    return lo + i, lo + j
+
+
+def relative_reference(key: str | None, obs_spec: dict, lowdim_keys: Sequence[str],
+                       action_dim: int) -> tuple[str, int, int] | None:
+    """``relative_actions`` checked against the data: ``(part, i, j)``, the columns of one
+    low-dim part that the first ``j - i`` action dimensions are taken relative to; None when
+    the chunks stay absolute."""
+    if key is None:
+        return None
+    columns = lowdim_columns(obs_spec, lowdim_keys)
+    lo, hi = part_columns(key, columns, "relative_actions")
+    part = next(k for k, (a, b) in columns.items() if a <= lo and hi <= b)
+    if hi - lo > action_dim:
+        raise ValueError(f"relative_actions={key!r} names {hi - lo} columns, but the actions "
+                         f"have {action_dim} dimensions: name as many columns as the leading "
+                         f"action dimensions they are a reference for (e.g. the TCP position "
+                         f"'proprio[0:3]' for a 7-D TCP target)")
+    return part, lo - columns[part][0], hi - columns[part][0]
+
+
+def _chunk_index(t_len: int, horizon: int) -> np.ndarray:
+    """``(T, H)`` step of each chunk slot, past the episode end the last step."""
+    return np.minimum(np.arange(t_len)[:, None] + np.arange(horizon)[None, :], t_len - 1)
+
+
+def _labels(ep: Any) -> np.ndarray:
+    """The actions a head learns: the expert's where noise was injected, else the executed."""
+    return np.asarray(ep.actions if ep.expert_actions is None else ep.expert_actions, np.float32)
+
+
+def relative_chunks(ep: Any, reference: tuple[str, int, int], horizon: int) -> np.ndarray:
+    """Raw ``(T, H, A)`` label chunks of an episode, the first ``j - i`` dimensions minus the
+    reference columns of the observation at the chunk's first step."""
+    part, i, j = reference
+    labels = _labels(ep)
+    ref = episode_obs(ep)[part].reshape(len(labels), -1)[:, i:j].astype(np.float32)
+    chunks = labels[_chunk_index(len(labels), horizon)]
+    chunks[..., : j - i] -= ref[:, None, :]
+    return chunks
+
+
+def fit_normalizer(episodes: Sequence[Any], lowdim_keys: Sequence[str],
+                   relative: tuple[str, int, int] | None = None, horizon: int = 1
+                   ) -> Normalizer:
     """Statistics of the actions (executed and, where noise was injected, the expert's) and of
-    each low-dimensional observation part, over every step."""
+    each low-dimensional observation part, over every step; with a ``relative`` reference
+    (:func:`relative_reference`) also of the relative chunks of ``horizon`` steps
+    (``"chunk"``)."""
     arrays = {"action": np.concatenate(
         [np.asarray(a, np.float32) for ep in episodes
          for a in (ep.actions, ep.expert_actions) if a is not None])}
     for k in lowdim_keys:
         arrays[k] = np.concatenate([episode_obs(ep)[k].reshape(len(ep.actions), -1)
                                     for ep in episodes]).astype(np.float32)
+    if relative is not None:
+        arrays["chunk"] = np.concatenate([relative_chunks(ep, relative, horizon).reshape(
+            -1, arrays["action"].shape[1]) for ep in episodes])
     return Normalizer.fit(arrays)
 
 
@@ -161,8 +250,8 @@ class FlatData:
 
 def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequence[str],
                     image_keys: Sequence[str], normalizer: Normalizer, horizon: int,
-                    n_obs_steps: int, net: Any = None, device: torch.device | None = None
-                    ) -> FlatData:
+                    n_obs_steps: int, net: Any = None, device: torch.device | None = None,
+                    relative: tuple[str, int, int] | None = None) -> FlatData:
     """Normalize and flatten the episodes.
 
     Parameters
@@ -179,6 +268,9 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         policies that have no memory.
     device
         Where the tensors go (CPU when None).
+    relative
+        The reference of relative chunks (:func:`relative_reference`; the normalizer must have
+        been fit with it); None: absolute chunks.
     """
     device = device if device is not None else torch.device("cpu")
     low, imgs, acts, chunks, targets, hist = [], {k: [] for k in image_keys}, [], [], [], []
@@ -199,9 +291,13 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
             imgs[k].append(torch.as_tensor(np.ascontiguousarray(
                 to_chw(obs[k], obs_spec[k]["layout"]))))
         acts.append(a)
+        if relative is None:
+            chunks.append(labels[torch.as_tensor(_chunk_index(t_len, horizon))])
+        else:
+            rel = relative_chunks(ep, relative, horizon)
+            chunks.append(torch.as_tensor(normalizer.normalize(
+                "chunk", rel.reshape(-1, rel.shape[-1])).reshape(rel.shape)))
         steps = torch.arange(t_len)
-        ci = (steps[:, None] + torch.arange(horizon)[None, :]).clamp(max=t_len - 1)
-        chunks.append(labels[ci])
         hi = (steps[:, None] + torch.arange(-n_obs_steps + 1, 1)[None, :]).clamp(min=0)
         hist.append(hi + offset)
         target = memory_targets(a) if memory_targets is not None else None
@@ -212,11 +308,7 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         offset += t_len
     if not acts:
         raise ValueError("the dataset holds no steps: every episode is empty")
-    columns, col = {}, 0
-    for k in lowdim_keys:
-        width = int(np.prod(obs_spec[k]["shape"]))
-        columns[k] = (col, col + width)
-        col += width
+    columns = lowdim_columns(obs_spec, lowdim_keys)
     return FlatData(
         lowdim=torch.cat(low).to(device), images={k: torch.cat(v).to(device) for k, v in imgs.items()},
         actions=torch.cat(acts).to(device), chunks=torch.cat(chunks).to(device),

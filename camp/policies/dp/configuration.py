@@ -40,6 +40,9 @@ _COMMON: dict[str, Any] = {
     # training-time Gaussian noise on low-dim parts the head sees, {part: std in normalized
     # units}; None: none
     "obs_noise": None,
+    # the chunk's leading action dims relative to these observation columns ("proprio[0:3]":
+    # TCP target minus TCP now); None: absolute chunks
+    "relative_actions": None,
     # head
     "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
     "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,
@@ -81,6 +84,10 @@ def validate(cfg: dict[str, Any]) -> None:
                 isinstance(v, (int, float)) and v >= 0 for v in noise.values()):
             raise ValueError(f"obs_noise must map observation parts to a std >= 0 (normalized "
                              f"units), e.g. {{'proprio': 0.1}}; got {noise!r}")
+    rel = cfg.get("relative_actions")
+    if rel is not None and not isinstance(rel, str):
+        raise ValueError(f"relative_actions must name observation columns, e.g. "
+                         f"'proprio[0:3]' (the TCP position), or be None; got {rel!r}")
     for k in ("warmup_steps", "finetune_steps"):
         if int(cfg[k]) < 0:
             raise ValueError(f"{k} must be >= 0, got {cfg[k]}")

@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from camp.base import BasePolicy
+from camp.data.flat import lowdim_columns
 from camp.policies.camp.configuration import MEMORY_PARAMS, MemoryParams
 from camp.policies.dp.configuration import PRESETS, head_steps, validate
 from camp.policies.dp.modeling import DiffusionNetwork
@@ -69,6 +70,12 @@ class DiffusionEstimator(BasePolicy):
         or a part's columns alone, ``{"state[0:2]": 0.1}``; None: none. Against the copycat
         shortcut (the next target read off the hand's own path, the scene ignored). Never at
         inference, never on a memory's inputs.
+    relative_actions
+        Observation columns that the head's chunks are relative to, in the first as many action
+        dimensions: ``"proprio[0:3]"`` on Memory-Manip-Bench (the TCP target minus the TCP at
+        the chunk's first step), ``"state[0:2]"`` for Push-T's pusher; None: absolute chunks.
+        ``predict`` returns absolute targets either way (:mod:`camp.data.flat`, "Relative
+        chunks", says why it can help a pick's precision).
     horizon, n_action_steps
         Chunk length ``H`` and how many of its actions are executed before resampling.
     down_dims, step_embed_dim, kernel_size, n_groups
@@ -98,6 +105,7 @@ class DiffusionEstimator(BasePolicy):
     image_crop: float | None = None
     image_size: int | None = None
     obs_noise: dict | None = None
+    relative_actions: str | None = None
     horizon: int | None = None
     n_action_steps: int | None = None
     down_dims: tuple | None = None
@@ -194,6 +202,20 @@ class DiffusionEstimator(BasePolicy):
         noise = self._noise(rows, state["t"], state["noise_key"], deterministic)
         return self.model_.head.sample(cond, noise, self._head_forward())
 
+    def _absolute(self, chunk: torch.Tensor, low: torch.Tensor) -> np.ndarray:
+        """Raw absolute actions ``(R, horizon, A)`` of normalized chunks, given the normalized
+        low-dim observations ``(R, D)`` they were planned from (relative chunks add back the
+        reference columns)."""
+        ref = self.spec_.get("relative_reference")
+        if ref is None:
+            return self.normalizer_.unnormalize("action", chunk).cpu().numpy()
+        part, i, j = ref
+        lo, hi = lowdim_columns(self.spec_["obs"], self.spec_["lowdim_keys"])[part]
+        now = self.normalizer_.unnormalize(part, low[:, lo:hi])[:, i:j]
+        raw = self.normalizer_.unnormalize("chunk", chunk)
+        raw[..., : j - i] += now[:, None, :]
+        return raw.cpu().numpy()
+
     def _context(self, enc: dict[str, torch.Tensor], state: dict[str, np.ndarray],
                  t: np.ndarray) -> torch.Tensor | None:
         """What the head's condition gets besides the observation history at this step (CAMP:
@@ -236,7 +258,7 @@ class DiffusionEstimator(BasePolicy):
                 rows = torch.as_tensor(need, device=dev)
                 cond = net.condition(hist[rows], None if context is None else context[rows])
                 chunk = self._sample_chunk(need, cond, state, deterministic)
-                raw = self.normalizer_.unnormalize("action", chunk).cpu().numpy()
+                raw = self._absolute(chunk, low[rows])
                 state["queue"][need] = raw[:, : cfg["n_action_steps"]]
                 state["queue_len"][need] = cfg["n_action_steps"]
             if executed is None:

@@ -21,13 +21,12 @@ its own; anything a later step depends on must be in the saved state
 from __future__ import annotations
 
 import contextlib
-import re
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
 import torch
 
-from camp.data.flat import FlatData
+from camp.data.flat import FlatData, part_columns
 from camp.policies.dp.modeling import DiffusionNetwork
 from camp.progress import progress_bar
 from camp.train_state import TrainState
@@ -48,31 +47,9 @@ def obs_noise_std(noise: dict[str, float] | None, data: FlatData) -> torch.Tenso
         return None
     std = torch.zeros(data.lowdim.shape[1], dtype=data.lowdim.dtype, device=data.lowdim.device)
     for key, value in noise.items():
-        lo, hi = _noise_columns(key, data.lowdim_columns)
+        lo, hi = part_columns(key, data.lowdim_columns, "obs_noise")
         std[lo:hi] = float(value)
     return std
-
-
-_SLICE = re.compile(r"^(?P<part>[^\[\]]+)\[(?P<i>\d*):(?P<j>\d*)\]$")
-
-
-def _noise_columns(key: str, columns: dict[str, tuple[int, int]]) -> tuple[int, int]:
-    """The flat low-dim columns ``[lo, hi)`` that an ``obs_noise`` key names."""
-    m = _SLICE.match(key)
-    part = m["part"] if m else key
-    if part not in columns:
-        raise ValueError(f"obs_noise names {key!r}, which is not a low-dimensional part of these "
-                         f"observations; they are {sorted(columns)} (a part's columns alone: "
-                         f"'part[i:j]')")
-    lo, hi = columns[part]
-    if not m:
-        return lo, hi
-    i = int(m["i"]) if m["i"] else 0
-    j = int(m["j"]) if m["j"] else hi - lo
-    if not 0 <= i < j <= hi - lo:
-        raise ValueError(f"obs_noise key {key!r}: {part!r} has {hi - lo} columns, so the slice "
-                         f"must satisfy 0 <= i < j <= {hi - lo}")
-    return lo + i, lo + j
 
 
 @dataclass

@@ -59,6 +59,9 @@ class PTP(DiffusionEstimator):
 
     def _configure(self, cfg: dict[str, Any]) -> None:
         super()._configure(cfg)
+        if cfg.get("relative_actions") is not None:
+            raise ValueError("PTP predicts past and future actions in one absolute chunk: "
+                             "relative_actions is for DP and CAMP; leave it None")
         cfg["past_action_input"] = bool(cfg["past_action_input"])
         validate(cfg)
 
