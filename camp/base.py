@@ -48,7 +48,8 @@ from typing import Any, Mapping
 import numpy as np
 import torch
 
-from camp.data.flat import build_flat_data, dataset_spec, fit_normalizer, relative_reference
+from camp.data.flat import (build_flat_data, dataset_spec, fit_normalizer, relative_obs_affine,
+                             relative_reference)
 from camp.data.normalize import Normalizer
 from camp.train_state import TrainState, fingerprint
 from camp.training import MetricLogger, Trainer
@@ -258,6 +259,9 @@ class BasePolicy:
             spec["relative_reference"] = list(relative)
         normalizer = fit_normalizer(episodes, spec["lowdim_keys"], relative,
                                     int(cfg.get("horizon", 1)))
+        if cfg.get("relative_obs"):
+            spec["relative_obs_affine"] = relative_obs_affine(
+                episodes, cfg["relative_obs"], spec["obs"], spec["lowdim_keys"], normalizer)
         spec["target_dims"] = [int(d) for d in normalizer.varying("action").tolist() or [0]]
         spec["env_id"] = getattr(ds, "env_id", None)
         spec["env_kwargs"] = jsonable(getattr(ds, "env_kwargs", {}) or {})

@@ -1,10 +1,12 @@
-"""Relative action chunks (``relative_actions``): the head learns targets relative to the hand,
-``predict`` still returns absolute targets."""
+"""Relative chunks and inputs: with ``relative_actions`` the head learns targets relative to the
+hand and ``predict`` still returns absolute targets; ``relative_obs`` gives the head an
+object's position minus the hand's."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 
 from camp.data import Dataset, Episode
 from camp.data.flat import relative_chunks
@@ -80,3 +82,38 @@ def test_relative_actions_refused_where_it_cannot_work():
         make_policy("ptp", preset="smoke", relative_actions="proprio[0:1]", seed=0).fit(ds)
     with pytest.raises(ValueError, match=r"must name observation columns"):
         make_policy("dp", preset="smoke", relative_actions=3, seed=0).fit(ds)
+
+
+@pytest.mark.parametrize("method", ["dp", "camp"])
+def test_relative_obs_are_the_normalized_differences_and_survive_save_and_load(method, tmp_path):
+    """The low-dim path sees the observation and then ``state[0:2] - proprio[0:2]``, each
+    difference min-max normalized over the demonstrations (so within [-1, 1] on them); the
+    policy takes the same observations as without, and a loaded copy acts the same."""
+    from camp.data.normalize import Normalizer
+
+    ds = _tracking_dataset()
+    est = make_policy(method, preset="smoke", relative_obs={"state[0:2]": "proprio[0:2]"},
+                      seed=0)
+    _, spec, normalizer, net, data = est._prepare(ds)
+    feats = net.encode(data.lowdim, {})["lowdim"]  # identity encoder: the inputs themselves
+    assert feats.shape[1] == data.lowdim.shape[1] + 2
+    raw = np.concatenate([ep.obs["state"][:T] - ep.obs["proprio"][:T, :2] for ep in ds.episodes])
+    want = Normalizer.fit({"d": raw}).normalize("d", raw)
+    np.testing.assert_allclose(feats[:, -2:].detach().numpy(), want, atol=1e-5)
+    torch.testing.assert_close(feats[:, :-2], data.lowdim)
+    est.fit(ds)
+    obs = {"state": np.array([0.2, 0.5], np.float32),
+           "proprio": np.array([0.4, 0.2, 0.0], np.float32)}
+    a, _ = est.predict(obs)
+    est.save(tmp_path / "p")
+    np.testing.assert_array_equal(type(est).load(tmp_path / "p").predict(obs)[0], a)
+
+
+def test_relative_obs_refused_when_the_columns_do_not_pair():
+    ds = _tracking_dataset(2)
+    with pytest.raises(ValueError, match=r"'proprio' must name as many columns \(2\)"):
+        make_policy("dp", preset="smoke", relative_obs={"state": "proprio"}, seed=0).fit(ds)
+    with pytest.raises(ValueError, match=r"relative_obs names 'cube'"):
+        make_policy("dp", preset="smoke", relative_obs={"cube": "proprio[0:2]"}, seed=0).fit(ds)
+    with pytest.raises(ValueError, match=r"relative_obs must map observation columns"):
+        make_policy("dp", preset="smoke", relative_obs=["state"], seed=0).fit(ds)

@@ -155,6 +155,15 @@ def part_columns(key: str, columns: dict[str, tuple[int, int]], setting: str
     return lo + i, lo + j
 
 
+def _part_slice(key: str, obs_spec: dict, lowdim_keys: Sequence[str], setting: str
+                ) -> tuple[str, int, int]:
+    """``(part, i, j)``: the part that ``key`` names and its columns ``i .. j-1``."""
+    columns = lowdim_columns(obs_spec, lowdim_keys)
+    lo, hi = part_columns(key, columns, setting)
+    part = next(k for k, (a, b) in columns.items() if a <= lo and hi <= b)
+    return part, lo - columns[part][0], hi - columns[part][0]
+
+
 def relative_reference(key: str | None, obs_spec: dict, lowdim_keys: Sequence[str],
                        action_dim: int) -> tuple[str, int, int] | None:
     """``relative_actions`` checked against the data: ``(part, i, j)``, the columns of one
@@ -162,15 +171,53 @@ def relative_reference(key: str | None, obs_spec: dict, lowdim_keys: Sequence[st
     the chunks stay absolute."""
     if key is None:
         return None
-    columns = lowdim_columns(obs_spec, lowdim_keys)
-    lo, hi = part_columns(key, columns, "relative_actions")
-    part = next(k for k, (a, b) in columns.items() if a <= lo and hi <= b)
+    part, lo, hi = _part_slice(key, obs_spec, lowdim_keys, "relative_actions")
     if hi - lo > action_dim:
         raise ValueError(f"relative_actions={key!r} names {hi - lo} columns, but the actions "
                          f"have {action_dim} dimensions: name as many columns as the leading "
                          f"action dimensions they are a reference for (e.g. the TCP position "
                          f"'proprio[0:3]' for a 7-D TCP target)")
-    return part, lo - columns[part][0], hi - columns[part][0]
+    return part, lo, hi
+
+
+def relative_obs_affine(episodes: Sequence[Any], pairs: dict[str, str], obs_spec: dict,
+                        lowdim_keys: Sequence[str], normalizer: Normalizer) -> dict[str, list]:
+    """The fixed linear map from the normalized low-dim observation to the normalized
+    differences that ``relative_obs`` asks for (``{"state[0:3]": "proprio[0:3]"}``: the cube's
+    position minus the TCP's), each difference min-max normalized over the demonstrations.
+
+    Why: a grasp needs "object minus hand", which a head otherwise forms from two columns that
+    are each normalized over the whole table, where a layout's few centimetres are a small
+    share of the range; the difference as an input is the needed offset itself.
+
+    Returns ``{"weight": (D, R), "bias": (R,)}`` as lists (JSON, kept in the data spec): the
+    network appends ``low @ weight + bias`` to its low-dim input.
+    """
+    columns = lowdim_columns(obs_spec, lowdim_keys)
+    dim = sum(b - a for a, b in columns.values())
+    rows, raw = [], []
+    for src, ref in pairs.items():
+        a = _part_slice(src, obs_spec, lowdim_keys, "relative_obs")
+        b = _part_slice(ref, obs_spec, lowdim_keys, "relative_obs")
+        if a[2] - a[1] != b[2] - b[1]:
+            raise ValueError(f"relative_obs {src!r}: {ref!r} must name as many columns "
+                             f"({a[2] - a[1]}), e.g. {{'state[0:3]': 'proprio[0:3]'}}")
+        rows.append((a, b))
+        raw.append(np.concatenate([episode_obs(ep)[a[0]].reshape(len(ep.actions), -1)[:, a[1]:a[2]]
+                                   - episode_obs(ep)[b[0]].reshape(len(ep.actions), -1)[:, b[1]:b[2]]
+                                   for ep in episodes]).astype(np.float64))
+    diff = Normalizer.fit({"d": np.concatenate(raw, axis=1)})
+    sd, od = (v.astype(np.float64) for v in diff._affine["d"])
+    weight, bias, k = np.zeros((dim, len(sd))), np.zeros(len(sd)), 0
+    for (pa, ia, ja), (pb, ib, jb) in rows:
+        for c in range(ja - ia):
+            for part, i, sign in ((pa, ia + c, 1.0), (pb, ib + c, -1.0)):
+                scale, offset = (v[i].astype(np.float64) for v in normalizer._affine[part])
+                weight[columns[part][0] + i, k] += sign * sd[k] / scale  # raw = (n - off) / s
+                bias[k] -= sign * sd[k] * offset / scale
+            bias[k] += od[k]
+            k += 1
+    return {"weight": weight.tolist(), "bias": bias.tolist()}
 
 
 def _chunk_index(t_len: int, horizon: int) -> np.ndarray:

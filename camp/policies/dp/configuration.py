@@ -43,6 +43,9 @@ _COMMON: dict[str, Any] = {
     # the chunk's leading action dims relative to these observation columns ("proprio[0:3]":
     # TCP target minus TCP now); None: absolute chunks
     "relative_actions": None,
+    # extra head inputs: observation columns minus others ({"state[0:3]": "proprio[0:3]"}: a
+    # cube's position minus the TCP's), normalized; None: none
+    "relative_obs": None,
     # head
     "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
     "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,
@@ -88,6 +91,12 @@ def validate(cfg: dict[str, Any]) -> None:
     if rel is not None and not isinstance(rel, str):
         raise ValueError(f"relative_actions must name observation columns, e.g. "
                          f"'proprio[0:3]' (the TCP position), or be None; got {rel!r}")
+    pairs = cfg.get("relative_obs")
+    if pairs is not None and not (isinstance(pairs, dict) and pairs and all(
+            isinstance(k, str) and isinstance(v, str) for k, v in pairs.items())):
+        raise ValueError(f"relative_obs must map observation columns to the columns they are "
+                         f"taken relative to, e.g. {{'state[0:3]': 'proprio[0:3]'}}, or be "
+                         f"None; got {pairs!r}")
     for k in ("warmup_steps", "finetune_steps"):
         if int(cfg[k]) < 0:
             raise ValueError(f"{k} must be >= 0, got {cfg[k]}")

@@ -3,7 +3,8 @@
 Data flow (``o`` raw observations, normalized by the estimator):
 
 * ``encode``: the shared image encoder ``f_psi`` on each camera, the low-dim path on the
-  concatenated state/proprioception.
+  concatenated state/proprioception (with ``relative_obs``, and the normalized differences it
+  names, from a fixed linear map of the spec: :func:`camp.data.flat.relative_obs_affine`).
 * head condition ``c_t = concat(obs features of o_{t-n+1} .. o_t, context)``: every camera and
   the low-dim parts of the last ``n_obs_steps`` observations, and what a subclass adds (CAMP's
   memory code, :mod:`camp.policies.camp.modeling`).
@@ -48,7 +49,18 @@ class DiffusionNetwork(nn.Module):
         self.image_keys = list(spec["image_keys"])
         self.n_obs_steps = int(cfg["n_obs_steps"])
         self.image_encoder = image_encoder_for(spec, cfg)
-        self.lowdim = LowDimEncoder(int(spec["lowdim_dim"]), cfg["lowdim_encoder"],
+        affine = spec.get("relative_obs_affine")  # relative_obs: differences appended
+        extra = 0
+        if affine is not None:
+            self.register_buffer("relative_weight", torch.tensor(affine["weight"],
+                                                                 dtype=torch.float32),
+                                 persistent=False)  # rebuilt from the spec, never saved
+            self.register_buffer("relative_bias", torch.tensor(affine["bias"],
+                                                               dtype=torch.float32),
+                                 persistent=False)
+            extra = len(affine["bias"])
+        self.has_relative_obs = affine is not None
+        self.lowdim = LowDimEncoder(int(spec["lowdim_dim"]) + extra, cfg["lowdim_encoder"],
                                     cfg["lowdim_feature_dim"])
         self.image_feature_dim = cfg["image_feature_dim"] if self.image_keys else 0
         self.obs_feature_dim = len(self.image_keys) * self.image_feature_dim + \
@@ -86,6 +98,8 @@ class DiffusionNetwork(nn.Module):
     def encode(self, lowdim: torch.Tensor, images: dict[str, torch.Tensor],
                generator: torch.Generator | None = None) -> dict[str, torch.Tensor]:
         """Features per part: ``"lowdim"`` and one entry per camera given (all ``(N, F)``)."""
+        if self.has_relative_obs:
+            lowdim = torch.cat([lowdim, lowdim @ self.relative_weight + self.relative_bias], -1)
         out = {"lowdim": self.lowdim(lowdim)}
         for key, img in images.items():
             out[key] = self.image_encoder(img, generator)

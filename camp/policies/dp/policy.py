@@ -76,6 +76,10 @@ class DiffusionEstimator(BasePolicy):
         the chunk's first step), ``"state[0:2]"`` for Push-T's pusher; None: absolute chunks.
         ``predict`` returns absolute targets either way (:mod:`camp.data.flat`, "Relative
         chunks", says why it can help a pick's precision).
+    relative_obs
+        Extra inputs of the low-dim path: ``{"state[0:3]": "proprio[0:3]"}`` appends the first
+        columns minus the second (a cube's position minus the TCP's), min-max normalized over
+        the demonstrations; None: none. The observation the policy takes is unchanged.
     horizon, n_action_steps
         Chunk length ``H`` and how many of its actions are executed before resampling.
     down_dims, step_embed_dim, kernel_size, n_groups
@@ -106,6 +110,7 @@ class DiffusionEstimator(BasePolicy):
     image_size: int | None = None
     obs_noise: dict | None = None
     relative_actions: str | None = None
+    relative_obs: dict | None = None
     horizon: int | None = None
     n_action_steps: int | None = None
     down_dims: tuple | None = None
