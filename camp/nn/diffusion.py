@@ -2,7 +2,7 @@
 
 Schedulers come from ``diffusers`` (``DDPMScheduler`` for the training noise, ``DDIMScheduler``
 for inference), with Diffusion Policy's settings: ``squaredcos_cap_v2`` betas, epsilon
-prediction, samples clipped to ``[-1, 1]`` (actions are normalized to that range). Both share
+prediction (or, as an option, the clean chunk itself: ``prediction_type="sample"``), samples clipped to ``[-1, 1]`` (actions are normalized to that range). Both share
 the same beta schedule, so a network trained under DDPM noise is sampled by DDIM with fewer
 steps (``eta = 0``, deterministic given the initial noise).
 """
@@ -34,12 +34,19 @@ class DiffusionHead(nn.Module):
         DDPM steps (training) and DDIM steps (inference).
     ddim_spacing
         diffusers' ``timestep_spacing`` of the DDIM steps: ``"leading"`` or ``"trailing"``.
+    prediction_type
+        What the U-Net predicts: ``"epsilon"`` (the noise; Diffusion Policy's) or ``"sample"``
+        (the clean chunk). Why the option: with the noise as target, what a high-noise step
+        says about the chunk (where to grasp) is the noise estimate's small remainder, and at
+        a CPU budget the head learns it slowly; predicting the chunk makes every step a direct
+        regression onto it, as ACT's is.
     """
 
     def __init__(self, action_dim: int, horizon: int, cond_dim: int,
                  down_dims: Sequence[int] = (256, 512, 1024), step_embed_dim: int = 128,
                  kernel_size: int = 5, n_groups: int = 8, num_train_timesteps: int = 100,
-                 num_inference_steps: int = 16, ddim_spacing: str = "leading") -> None:
+                 num_inference_steps: int = 16, ddim_spacing: str = "leading",
+                 prediction_type: str = "epsilon") -> None:
         super().__init__()
         self.action_dim, self.horizon = action_dim, horizon
         self.unet = ConditionalUnet1D(action_dim, cond_dim, down_dims, step_embed_dim,
@@ -47,8 +54,12 @@ class DiffusionHead(nn.Module):
         if horizon % self.unet.downsampling:
             raise ValueError(f"horizon {horizon} must be divisible by {self.unet.downsampling} "
                              f"(2 ** (len(down_dims) - 1)); change horizon or down_dims")
+        if prediction_type not in ("epsilon", "sample"):
+            raise ValueError(f"prediction_type must be 'epsilon' or 'sample', got "
+                             f"{prediction_type!r}")
+        self.prediction_type = prediction_type
         kw = dict(num_train_timesteps=num_train_timesteps, beta_schedule="squaredcos_cap_v2",
-                  clip_sample=True, prediction_type="epsilon")
+                  clip_sample=True, prediction_type=prediction_type)
         self.train_scheduler = DDPMScheduler(**kw)
         if ddim_spacing not in ("leading", "trailing"):
             raise ValueError(f"ddim_spacing must be 'leading' or 'trailing', got {ddim_spacing!r}")
@@ -60,7 +71,8 @@ class DiffusionHead(nn.Module):
     def loss(self, actions: torch.Tensor, cond: torch.Tensor | None,
              generator: torch.Generator | None = None, weights: torch.Tensor | None = None
              ) -> torch.Tensor:
-        """Score-matching loss ``E ||eps(a^k, c, k) - eps||^2`` for a batch of chunks ``(B, H, A)``.
+        """Score-matching loss ``E ||eps(a^k, c, k) - eps||^2`` for a batch of chunks ``(B, H, A)``
+        (``prediction_type="sample"``: ``E ||x(a^k, c, k) - a||^2``).
 
         ``weights`` ``(H,)`` weighs the chunk's slots (a weighted mean; PTP weighs its past
         slots against the future ones); None is the plain mean.
@@ -70,10 +82,11 @@ class DiffusionHead(nn.Module):
         k = torch.randint(0, self.num_train_timesteps, (b,), generator=generator).to(actions.device)
         noisy = self.train_scheduler.add_noise(actions, noise, k)
         pred = self.unet(noisy, k, cond)
+        target = noise if self.prediction_type == "epsilon" else actions
         if weights is None:
-            return ((pred - noise) ** 2).mean()
+            return ((pred - target) ** 2).mean()
         w = weights.to(pred)[None, :, None]
-        return ((pred - noise) ** 2 * w).sum() / (w.sum() * b * pred.shape[-1])
+        return ((pred - target) ** 2 * w).sum() / (w.sum() * b * pred.shape[-1])
 
     @torch.no_grad()
     def sample(self, cond: torch.Tensor | None, noise: torch.Tensor,

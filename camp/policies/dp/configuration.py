@@ -49,7 +49,7 @@ _COMMON: dict[str, Any] = {
     # head
     "horizon": 8, "n_action_steps": 8, "down_dims": (256, 512, 1024), "step_embed_dim": 128,
     "kernel_size": 5, "n_groups": 8, "num_train_timesteps": 100, "num_inference_steps": 16,
-    "ddim_spacing": "leading", "adam_betas": (0.9, 0.999),
+    "ddim_spacing": "leading", "prediction_type": "epsilon", "adam_betas": (0.9, 0.999),
     # optimisation
     "warmup_steps": 20000, "finetune_steps": 80000, "lr": 1e-4, "weight_decay": 1e-6,
     "batch_size": 256, "lr_warmup_steps": 500, "ema_power": 0.75, "log_every": 100,

@@ -90,6 +90,9 @@ class DiffusionEstimator(BasePolicy):
         Where the DDIM steps sit among the training timesteps: ``"leading"`` (diffusers'
         default: with 100 and 16 steps the first is t = 90, so sampling starts from noise the
         network was trained to see at t = 90) or ``"trailing"`` (the first is t = 99).
+    prediction_type
+        What the head's U-Net predicts: ``"epsilon"`` (the noise, Diffusion Policy's) or
+        ``"sample"`` (the clean chunk; :class:`camp.nn.diffusion.DiffusionHead` says why).
     warmup_steps, finetune_steps
         Head steps: ``warmup_steps + finetune_steps`` (CAMP's frozen warm-up and finetuning).
     lr, weight_decay, adam_betas
@@ -120,6 +123,7 @@ class DiffusionEstimator(BasePolicy):
     num_train_timesteps: int | None = None
     num_inference_steps: int | None = None
     ddim_spacing: str | None = None
+    prediction_type: str | None = None
     warmup_steps: int | None = None
     finetune_steps: int | None = None
     lr: float | None = None
