@@ -43,7 +43,8 @@ def test_condition_changes_the_prediction():
     assert (a - b).abs().max() > 1e-4
 
 
-def test_head_overfits_a_tiny_dataset():
+@pytest.mark.parametrize("prediction_type", ["epsilon", "sample"])
+def test_head_overfits_a_tiny_dataset(prediction_type):
     torch.manual_seed(0)
     g = torch.Generator().manual_seed(0)
     horizon, adim = 8, 2
@@ -54,7 +55,8 @@ def test_head_overfits_a_tiny_dataset():
                           torch.stack([0.6 * torch.sin(6 * s), 0.3 * s], -1),
                           torch.stack([-0.7 + 0 * s, 0.7 - s], -1)])
     cond = torch.eye(4)
-    head = DiffusionHead(adim, horizon, 4, down_dims=(32, 64), step_embed_dim=32)
+    head = DiffusionHead(adim, horizon, 4, down_dims=(32, 64), step_embed_dim=32,
+                         prediction_type=prediction_type)
     opt = torch.optim.AdamW(head.parameters(), lr=2e-3)
     for _ in range(500):
         idx = torch.randint(0, 4, (64,), generator=g)
@@ -71,6 +73,22 @@ def test_head_overfits_a_tiny_dataset():
     assert torch.equal(dist.argmin(1), torch.arange(4).repeat(4))
     # the four chunks differ by far more than that
     assert float((chunks[0] - chunks[1]).abs().mean()) > 0.5
+
+
+def test_a_sample_predicting_head_is_trained_on_the_chunk_and_samples_what_it_predicts():
+    """``prediction_type="sample"``: the loss is the error against the clean chunk, and DDIM
+    with a U-Net that always predicts a chunk ends exactly on it (whatever the noise)."""
+    torch.manual_seed(0)
+    head = DiffusionHead(2, 8, 5, down_dims=(16, 32), step_embed_dim=16,
+                         prediction_type="sample")
+    chunk = torch.linspace(-0.5, 0.5, 16).reshape(1, 8, 2)
+    head.unet.forward = lambda x, k, cond: chunk.expand_as(x)
+    assert float(head.loss(chunk.repeat(3, 1, 1), torch.zeros(3, 5))) == 0.0
+    out = head.sample(torch.zeros(2, 5), torch.randn(2, 8, 2),
+                      forward=lambda x, film: chunk.expand_as(x))
+    torch.testing.assert_close(out, chunk.expand(2, 8, 2))
+    with pytest.raises(ValueError, match="prediction_type must be 'epsilon' or 'sample'"):
+        DiffusionHead(2, 8, 5, down_dims=(16, 32), prediction_type="v_prediction")
 
 
 def test_traced_sampling_equals_eager_for_any_batch():
