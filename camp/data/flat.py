@@ -23,7 +23,9 @@ episode pairs the observation before action ``t`` with that action.
   small-ranged object column (a peg whose start varies over 8% of its column) lands its
   grasp beside the object whatever it replans; with targets relative to the hand, the same
   shortfall only slows the approach, since each replan closes part of the remaining gap. The
-  memory's inputs and targets stay the absolute executed actions.
+  memory's inputs and targets stay the absolute executed actions. Measured on Memory-Manip
+  Block-Swap it did not help (docs/results/memory_manip/pick_precision): the expert's targets
+  run far ahead of the hand, so relative chunks span as wide a range as absolute ones.
 """
 
 from __future__ import annotations
@@ -195,7 +197,7 @@ def relative_obs_affine(episodes: Sequence[Any], pairs: dict[str, str], obs_spec
     """
     columns = lowdim_columns(obs_spec, lowdim_keys)
     dim = sum(b - a for a, b in columns.values())
-    rows, raw = [], []
+    rows = []
     for src, ref in pairs.items():
         a = _part_slice(src, obs_spec, lowdim_keys, "relative_obs")
         b = _part_slice(ref, obs_spec, lowdim_keys, "relative_obs")
@@ -203,16 +205,22 @@ def relative_obs_affine(episodes: Sequence[Any], pairs: dict[str, str], obs_spec
             raise ValueError(f"relative_obs {src!r}: {ref!r} must name as many columns "
                              f"({a[2] - a[1]}), e.g. {{'state[0:3]': 'proprio[0:3]'}}")
         rows.append((a, b))
-        raw.append(np.concatenate([episode_obs(ep)[a[0]].reshape(len(ep.actions), -1)[:, a[1]:a[2]]
-                                   - episode_obs(ep)[b[0]].reshape(len(ep.actions), -1)[:, b[1]:b[2]]
-                                   for ep in episodes]).astype(np.float64))
-    diff = Normalizer.fit({"d": np.concatenate(raw, axis=1)})
-    sd, od = (v.astype(np.float64) for v in diff._affine["d"])
+
+    def columns_of(obs: dict, part: str, i: int, j: int) -> np.ndarray:
+        return obs[part].reshape(len(obs[part]), -1)[:, i:j]
+
+    per_episode = []
+    for ep in episodes:
+        obs = episode_obs(ep)
+        per_episode.append(np.concatenate([columns_of(obs, *a) - columns_of(obs, *b)
+                                           for a, b in rows], axis=1))
+    diff = Normalizer.fit({"d": np.concatenate(per_episode).astype(np.float64)})
+    sd, od = (v.astype(np.float64) for v in diff.affine("d"))
     weight, bias, k = np.zeros((dim, len(sd))), np.zeros(len(sd)), 0
     for (pa, ia, ja), (pb, ib, jb) in rows:
         for c in range(ja - ia):
             for part, i, sign in ((pa, ia + c, 1.0), (pb, ib + c, -1.0)):
-                scale, offset = (v[i].astype(np.float64) for v in normalizer._affine[part])
+                scale, offset = (v[i].astype(np.float64) for v in normalizer.affine(part))
                 weight[columns[part][0] + i, k] += sign * sd[k] / scale  # raw = (n - off) / s
                 bias[k] -= sign * sd[k] * offset / scale
             bias[k] += od[k]
@@ -329,8 +337,6 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
         if t_len == 0:
             continue
         a = torch.as_tensor(normalizer.normalize("action", ep.actions))
-        labels = a if ep.expert_actions is None else torch.as_tensor(
-            normalizer.normalize("action", ep.expert_actions))
         parts = [normalizer.normalize(k, obs[k].reshape(t_len, -1)) for k in lowdim_keys]
         low.append(torch.as_tensor(np.concatenate(parts, axis=1) if parts
                                    else np.zeros((t_len, 0), np.float32)))
@@ -339,6 +345,7 @@ def build_flat_data(episodes: Sequence[Any], obs_spec: dict, lowdim_keys: Sequen
                 to_chw(obs[k], obs_spec[k]["layout"]))))
         acts.append(a)
         if relative is None:
+            labels = torch.as_tensor(normalizer.normalize("action", _labels(ep)))
             chunks.append(labels[torch.as_tensor(_chunk_index(t_len, horizon))])
         else:
             rel = relative_chunks(ep, relative, horizon)

@@ -54,6 +54,10 @@ class Normalizer:
         return cls({k: {"min": np.min(v, axis=0), "max": np.max(v, axis=0)}
                     for k, v in arrays.items()})
 
+    def affine(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(scale, offset)`` of ``key``: ``normalized = raw * scale + offset``."""
+        return self._affine[key]
+
     def varying(self, key: str) -> np.ndarray:
         """Indices of the dimensions of ``key`` that vary in the data."""
         s = self.stats[key]
