@@ -24,24 +24,6 @@ TASK = "MemoryManip/BlockSwap-v1"
 FIRST_SEED = 1_000_001  # the bench's evaluation seeds of a training seed 1 model
 
 
-class _Expert:
-    """The scripted expert behind the ``reset(seed)`` / ``act(obs)`` of a rollout policy."""
-
-    def __init__(self, env: Any) -> None:
-        from camp import envs
-
-        self.env, self.expert = env, envs.make_expert(env, TASK)
-
-    def reset(self, seed: int) -> None:
-        from camp.evaluation.demos import _reset_expert
-
-        _reset_expert(self.expert, seed)
-        self.info: dict = {}
-
-    def act(self, obs: Any) -> np.ndarray:
-        return np.asarray(self.expert.act(obs, self.info), np.float32)
-
-
 def first_grasps(policy: Any, env: Any, seeds: range, max_steps: int = 300) -> list[dict]:
     """Per seed: the step of the first close command, the TCP's and both cubes' world xyz."""
     rows = []
@@ -87,11 +69,12 @@ def summarize(rows: list[dict]) -> dict[str, Any]:
 @click.option("--out", default=None, help="Write the per-seed rows and the summary here (.json).")
 def main(policy, episodes, first_seed, out):
     from camp import envs
+    from camp.evaluation.demos import ExpertPolicy
     from camp.evaluation.rollouts import _as_rollout_policy
 
     env = envs.make_env(TASK, obs_mode="state")
     try:
-        pol = _Expert(env) if policy == "expert" else _as_rollout_policy(policy)
+        pol = ExpertPolicy(env, TASK) if policy == "expert" else _as_rollout_policy(policy)
         rows = first_grasps(pol, env, range(first_seed, first_seed + episodes))
     finally:
         env.close()

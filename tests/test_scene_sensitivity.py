@@ -70,11 +70,12 @@ def test_the_expert_s_first_grasp_is_on_the_cube_at_a():
     """scripts/block_swap_first_grasp.py on the scripted expert: its grasps follow the cube on A
     one for one (the trained policies' slopes of 0.1-0.3 are the README's evidence)."""
     from camp import envs
+    from camp.evaluation.demos import ExpertPolicy
 
     fg = load_script("block_swap_first_grasp")
     env = envs.make_env(fg.TASK, obs_mode="state")
     try:
-        rows = fg.first_grasps(fg._Expert(env), env, range(1_000_001, 1_000_004))
+        rows = fg.first_grasps(ExpertPolicy(env, fg.TASK), env, range(1_000_001, 1_000_004))
     finally:
         env.close()
     summary = fg.summarize(rows)

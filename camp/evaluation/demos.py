@@ -37,6 +37,21 @@ def _reset_expert(expert: Any, seed: int) -> None:
         expert.reset()
 
 
+class ExpertPolicy:
+    """A task's scripted expert behind the ``reset(seed)`` / ``act(obs)`` of a rollout policy,
+    so that a diagnosis measures it on the same footing as a learned policy."""
+
+    def __init__(self, env: Any, task: str) -> None:
+        self.expert, self.info = envs.make_expert(env, task), {}
+
+    def reset(self, seed: int) -> None:
+        _reset_expert(self.expert, seed)
+        self.info = {}
+
+    def act(self, obs: Any) -> np.ndarray:
+        return np.asarray(self.expert.act(obs, self.info), np.float32)
+
+
 def _get_state(env) -> Any:
     return env.unwrapped.get_state()
 
