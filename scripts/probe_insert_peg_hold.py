@@ -6,7 +6,12 @@ policy out for the episode and records, from the simulator: the peg's tilt from 
 it is lifted (the hole leaves 5.5 mm of clearance around the 2 cm peg), how far off the nearest
 hole's centre the peg's xy comes while its lower end is within 2 cm of the rim, and how deep
 below the rim its lower end gets over a hole's opening (a shallow hole's floor is 2.5 cm down,
-the deep one's 6 cm).
+the deep one's 6 cm); and where the fingers hold the peg when it first leaves the table (the
+TCP's height above the peg's lower end, and its xy distance from the peg's axis), and the
+hand's own tilt from pointing straight down while the peg is lifted. The peg's tilt is also
+taken, with its xy miss, when its lower end first comes within 2 cm of the rim with its axis
+within a hole's width of a hole's centre, before it can touch the rim: a tilt that is there
+already is the grasp's, not the rim's.
 
     python scripts/probe_insert_peg_hold.py --policy runs/<model> --episodes 20 [--out hold.json]
 
@@ -43,17 +48,29 @@ def peg_hold(policy: Any, env: Any, seeds: range, max_steps: int = 450) -> list[
         base = env.unwrapped.base_env
         ep = base.episode
         tilts, near_rim_miss, lowest, success = [], [], np.inf, False
+        grip = {"grip_height_cm": None, "grip_offset_cm": None}
+        hand_tilts: list[float] = []
+        tilt_at_rim = miss_at_rim = None
         for _ in range(max_steps):
             obs, _, terminated, truncated, info = env.step(policy.act(obs))
             pose = base.peg_pose()
             bottom = D.peg_bottom(pose[:3])
             if bottom > 0.02:  # off the table: lifted
+                if not tilts:  # where the fingers hold it, at the first lifted step
+                    tcp = base.agent.tcp.pose.p.numpy().reshape(-1)[:3]
+                    grip = {"grip_height_cm": 100 * float(tcp[2] - bottom),
+                            "grip_offset_cm": 100 * float(np.linalg.norm(tcp[:2] - pose[:2]))}
                 tilts.append(tilt_deg(pose[3:7]))
+                # the hand's approach axis from straight down (its z points down at rest)
+                hand_tilts.append(180.0 - tilt_deg(base.agent.tcp.pose.q.numpy().reshape(-1)))
             if tilts:  # once lifted, how it comes down at the fixture
                 above_rim = bottom - D.FIXTURE_TOP
                 miss = min(float(np.linalg.norm(pose[:2] - D.hole_xy(ep, k)))
                            for k in range(D.N_HOLES))
                 if above_rim < 0.02:
+                    if tilt_at_rim is None and miss < 2 * D.HOLE_HALF:
+                        # coming down over the holes, before any contact with the rim
+                        tilt_at_rim, miss_at_rim = tilt_deg(pose[3:7]), 100 * miss
                     near_rim_miss.append(miss)
                 if miss < D.HOLE_HALF:  # over a hole's opening: how far down it went
                     lowest = min(lowest, above_rim)
@@ -63,8 +80,11 @@ def peg_hold(policy: Any, env: Any, seeds: range, max_steps: int = 450) -> list[
         rows.append({"seed": seed, "success": success,
                      "tilt_max_deg": max(tilts) if tilts else None,
                      "tilt_median_deg": float(np.median(tilts)) if tilts else None,
+                     "hand_tilt_max_deg": max(hand_tilts) if hand_tilts else None,
+                     "tilt_at_rim_deg": tilt_at_rim, "miss_at_rim_cm": miss_at_rim,
                      "hole_miss_cm": 100 * min(near_rim_miss) if near_rim_miss else None,
-                     "lowest_below_rim_cm": None if lowest == np.inf else -100 * float(lowest)})
+                     "lowest_below_rim_cm": None if lowest == np.inf else -100 * float(lowest),
+                     **grip})
     return rows
 
 
@@ -72,14 +92,26 @@ def summarize(rows: list[dict]) -> dict[str, Any]:
     """Medians over the episodes that lifted the peg / came near the rim, and counts."""
     lifted = [r for r in rows if r["tilt_max_deg"] is not None]
     near = [r for r in rows if r["hole_miss_cm"] is not None]
+    over = [r for r in rows if r["tilt_at_rim_deg"] is not None]
     return {"episodes": len(rows), "success": sum(r["success"] for r in rows),
             "lifted": len(lifted),
             "tilt_max_median_deg": float(np.median([r["tilt_max_deg"] for r in lifted]))
             if lifted else None,
             "tilted_over_5deg": sum(r["tilt_max_deg"] > 5 for r in lifted),
+            "hand_tilt_max_median_deg": float(np.median([r["hand_tilt_max_deg"] for r in lifted]))
+            if lifted else None,
+            "grip_height_median_cm": float(np.median([r["grip_height_cm"] for r in lifted]))
+            if lifted else None,
+            "grip_offset_median_cm": float(np.median([r["grip_offset_cm"] for r in lifted]))
+            if lifted else None,
             "near_rim": len(near),
             "hole_miss_median_cm": float(np.median([r["hole_miss_cm"] for r in near]))
             if near else None,
+            "came_down_over_a_hole": len(over),
+            "tilt_at_rim_median_deg": float(np.median([r["tilt_at_rim_deg"] for r in over]))
+            if over else None,
+            "miss_at_rim_median_cm": float(np.median([r["miss_at_rim_cm"] for r in over]))
+            if over else None,
             "entered_a_hole": sum((r["lowest_below_rim_cm"] or 0) > 1.0 for r in rows),
             "reached_a_floor": sum((r["lowest_below_rim_cm"] or 0) > 2.0 for r in rows)}
 
