@@ -122,16 +122,9 @@ def summarize(rows: list[dict]) -> dict[str, Any]:
 @click.option("--first-seed", type=int, default=FIRST_SEED, show_default=True)
 @click.option("--out", default=None, help="Write the per-seed rows and the summary here (.json).")
 def main(policy, episodes, first_seed, out):
-    from camp import envs
-    from camp.evaluation.demos import ExpertPolicy
-    from camp.evaluation.rollouts import _as_rollout_policy
+    from camp.evaluation.demos import measure_rollouts
 
-    env = envs.make_env(TASK, obs_mode="state")
-    try:
-        pol = ExpertPolicy(env, TASK) if policy == "expert" else _as_rollout_policy(policy)
-        rows = peg_hold(pol, env, range(first_seed, first_seed + episodes))
-    finally:
-        env.close()
+    rows = measure_rollouts(TASK, policy, range(first_seed, first_seed + episodes), peg_hold)
     summary = summarize(rows)
     click.echo(json.dumps(summary))
     if out:

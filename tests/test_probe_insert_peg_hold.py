@@ -39,15 +39,10 @@ def test_summary_counts_only_what_happened():
 
 def test_the_expert_holds_the_peg_upright_and_inserts_it():
     """Real ManiSkill rollouts of the scripted expert: the reference the policies are held to."""
-    from camp import envs
-    from camp.evaluation.demos import ExpertPolicy
+    from camp.evaluation.demos import measure_rollouts
 
     ph = load_script("probe_insert_peg_hold")
-    env = envs.make_env(ph.TASK, obs_mode="state")
-    try:
-        rows = ph.peg_hold(ExpertPolicy(env, ph.TASK), env, range(1_000_000, 1_000_002))
-    finally:
-        env.close()
+    rows = measure_rollouts(ph.TASK, "expert", range(1_000_000, 1_000_002), ph.peg_hold)
     s = ph.summarize(rows)
     assert s["success"] == 2 and s["lifted"] == 2 and s["tilted_over_5deg"] == 0
     assert s["hand_tilt_max_median_deg"] < 5  # the expert's hand points down as it carries

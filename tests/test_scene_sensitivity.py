@@ -69,15 +69,10 @@ def test_a_shipped_policy_gives_a_sensitivity_per_step(tmp_path):
 def test_the_expert_s_first_grasp_is_on_the_cube_at_a():
     """scripts/block_swap_first_grasp.py on the scripted expert: its grasps follow the cube on A
     one for one (the trained policies' slopes of 0.1-0.3 are the README's evidence)."""
-    from camp import envs
-    from camp.evaluation.demos import ExpertPolicy
+    from camp.evaluation.demos import measure_rollouts
 
     fg = load_script("block_swap_first_grasp")
-    env = envs.make_env(fg.TASK, obs_mode="state")
-    try:
-        rows = fg.first_grasps(ExpertPolicy(env, fg.TASK), env, range(1_000_001, 1_000_004))
-    finally:
-        env.close()
+    rows = measure_rollouts(fg.TASK, "expert", range(1_000_001, 1_000_004), fg.first_grasps)
     summary = fg.summarize(rows)
     assert summary["grasps"] == 3 and summary["within_1p5cm"] == 3
     assert summary["median_error_cm"] < 0.5

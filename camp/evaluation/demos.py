@@ -52,6 +52,20 @@ class ExpertPolicy:
         return np.asarray(self.expert.act(obs, self.info), np.float32)
 
 
+def measure_rollouts(task: str, policy: Any, seeds: range,
+                     measure: Callable[[Any, Any, range], list], obs_mode: str = "state") -> list:
+    """``measure(rollout_policy, env, seeds)`` in a fresh env of ``task``, closed afterwards;
+    ``policy`` is a saved policy's folder, an estimator, or ``"expert"`` (the task's own)."""
+    from camp.evaluation.rollouts import _as_rollout_policy
+
+    env = envs.make_env(task, obs_mode=obs_mode)
+    try:
+        pol = ExpertPolicy(env, task) if policy == "expert" else _as_rollout_policy(policy)
+        return measure(pol, env, seeds)
+    finally:
+        env.close()
+
+
 def _get_state(env) -> Any:
     return env.unwrapped.get_state()
 
