@@ -37,8 +37,9 @@ def tilt_deg(q_wxyz: np.ndarray) -> float:
 
 
 def peg_hold(policy: Any, env: Any, seeds: range, max_steps: int = 450) -> list[dict]:
-    """Per seed: the largest and median tilt while lifted, the closest approach of the peg's xy
-    to a hole centre near the rim, the lowest peg bottom against the rim, success."""
+    """Per seed (the module docstring says what each figure is): grip height and offset, the
+    peg's and the hand's tilt while lifted, tilt and xy miss as it first comes down over a hole,
+    its closest approach to a hole centre near the rim, its depth over a hole, success."""
     from memory_manip import probe_insert as D
 
     rows = []
@@ -88,30 +89,28 @@ def peg_hold(policy: Any, env: Any, seeds: range, max_steps: int = 450) -> list[
     return rows
 
 
+def _median(rows: list[dict], key: str) -> float | None:
+    return float(np.median([r[key] for r in rows])) if rows else None
+
+
 def summarize(rows: list[dict]) -> dict[str, Any]:
-    """Medians over the episodes that lifted the peg / came near the rim, and counts."""
+    """Medians over the episodes that lifted the peg / came near the rim / came down over a
+    hole, and counts."""
     lifted = [r for r in rows if r["tilt_max_deg"] is not None]
     near = [r for r in rows if r["hole_miss_cm"] is not None]
     over = [r for r in rows if r["tilt_at_rim_deg"] is not None]
     return {"episodes": len(rows), "success": sum(r["success"] for r in rows),
             "lifted": len(lifted),
-            "tilt_max_median_deg": float(np.median([r["tilt_max_deg"] for r in lifted]))
-            if lifted else None,
+            "tilt_max_median_deg": _median(lifted, "tilt_max_deg"),
             "tilted_over_5deg": sum(r["tilt_max_deg"] > 5 for r in lifted),
-            "hand_tilt_max_median_deg": float(np.median([r["hand_tilt_max_deg"] for r in lifted]))
-            if lifted else None,
-            "grip_height_median_cm": float(np.median([r["grip_height_cm"] for r in lifted]))
-            if lifted else None,
-            "grip_offset_median_cm": float(np.median([r["grip_offset_cm"] for r in lifted]))
-            if lifted else None,
+            "hand_tilt_max_median_deg": _median(lifted, "hand_tilt_max_deg"),
+            "grip_height_median_cm": _median(lifted, "grip_height_cm"),
+            "grip_offset_median_cm": _median(lifted, "grip_offset_cm"),
             "near_rim": len(near),
-            "hole_miss_median_cm": float(np.median([r["hole_miss_cm"] for r in near]))
-            if near else None,
+            "hole_miss_median_cm": _median(near, "hole_miss_cm"),
             "came_down_over_a_hole": len(over),
-            "tilt_at_rim_median_deg": float(np.median([r["tilt_at_rim_deg"] for r in over]))
-            if over else None,
-            "miss_at_rim_median_cm": float(np.median([r["miss_at_rim_cm"] for r in over]))
-            if over else None,
+            "tilt_at_rim_median_deg": _median(over, "tilt_at_rim_deg"),
+            "miss_at_rim_median_cm": _median(over, "miss_at_rim_cm"),
             "entered_a_hole": sum((r["lowest_below_rim_cm"] or 0) > 1.0 for r in rows),
             "reached_a_floor": sum((r["lowest_below_rim_cm"] or 0) > 2.0 for r in rows)}
 
