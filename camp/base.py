@@ -131,6 +131,9 @@ class BasePolicy:
     _method = ""
     # preset name -> every hyperparameter that resolves from a preset
     _presets = {}
+    # settings added after checkpoints had been saved without them, with the value those
+    # checkpoints were trained with; filled in on load and when a bench compares settings
+    _legacy_defaults = {}
     # parameters the class resolves itself in ``_configure`` (not from the presets)
     _special = ()
     # parameters accepted and not used (so that one setting applies to several methods)
@@ -574,7 +577,7 @@ class BasePolicy:
         if device is not None:
             params["device"] = device
         est = klass(**params)
-        cfg, spec = config["config"], config["spec"]
+        cfg, spec = {**klass._legacy_defaults, **config["config"]}, config["spec"]
         for k in spec["obs"]:
             spec["obs"][k]["shape"] = tuple(spec["obs"][k]["shape"])
         dev = resolve_device(est.device)

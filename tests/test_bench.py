@@ -59,6 +59,18 @@ def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
         run_bench(dataclasses.replace(cfg, overrides={"lr": 0.001}), progress=False)
     assert all(p.stat().st_mtime_ns == t for p, t in written.items())
 
+    # a model saved before `prediction_type` existed was trained with the noise target: it
+    # counts as that setting, not as whatever the preset says today
+    model_json = tmp_path / "models" / "MemoryT_MultiGoals-v0__dp__2__s0" / "config.json"
+    old = json.loads(model_json.read_text())
+    del old["config"]["prediction_type"]
+    model_json.write_text(json.dumps(old))
+    with pytest.raises(ValueError, match=r"prediction_type='epsilon' there, 'sample' here"):
+        run_bench(dataclasses.replace(cfg, overrides={"lr": 0.002, "prediction_type": "sample"}),
+                  progress=False)
+    run_bench(cfg, progress=False)
+    assert "trained model exists" in capsys.readouterr().out
+
 
 def test_markdown_table_puts_paper_numbers_beside_ours():
     summary = {"tasks": {"MemoryT/PushT-v0": {

@@ -315,7 +315,9 @@ def _check_same_setting(model_dir: Path, est: Any, cfg: BenchConfig) -> None:
     from camp.base import jsonable  # torch: imported once a model is at hand
 
     asked = jsonable(est._resolved_config())
-    # keys of both only: a model trained before a hyperparameter existed had its default
+    # a key the saved config lacks: the value models had before it existed if that is known
+    # (type(est)._legacy_defaults), else the key is not compared
+    saved = {**jsonable(type(est)._legacy_defaults), **saved}
     differ = sorted(k for k in set(saved) & set(asked) if saved[k] != asked[k])
     if differ:
         shown = ", ".join(f"{k}={saved[k]!r} there, {asked[k]!r} here" for k in differ[:4])

@@ -39,6 +39,9 @@ MEMORY_PRESETS: dict[str, dict[str, Any]] = {
               "memory_batch_size": 8},
 }
 
+# memory settings that checkpoints of earlier camps lack, with the value they were trained with
+MEMORY_LEGACY_DEFAULTS: dict[str, Any] = {"code_norm": False}
+
 PRESETS: dict[str, dict[str, Any]] = {name: {**HEAD_PRESETS[name], **MEMORY_PRESETS[name]}
                                       for name in HEAD_PRESETS}
 

@@ -56,7 +56,7 @@ class CAMPNetwork(DiffusionNetwork):
             self.vq = VectorQuantizer(cfg["codebook_size"], cfg["hidden_dim"], cfg["commitment"])
         self.code = nn.Sequential(nn.Linear(cfg["hidden_dim"], cfg["hidden_dim"]), nn.Mish(),
                                   nn.Linear(cfg["hidden_dim"], cfg["code_dim"]))
-        if cfg.get("code_norm", False):  # absent in checkpoints from before the switch
+        if cfg["code_norm"]:
             # the code's scale is set by the LSTM's (tanh-bounded, small) states; normalised,
             # the head's FiLM layers see it at the scale of the observation features
             self.code.append(nn.LayerNorm(cfg["code_dim"]))

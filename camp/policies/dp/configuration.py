@@ -69,6 +69,12 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
+# head settings that checkpoints of earlier camps lack, with the value they were trained with
+# (a preset's default may have changed since: ``prediction_type`` was "epsilon" everywhere)
+LEGACY_DEFAULTS: dict[str, Any] = {"ddim_spacing": "leading", "prediction_type": "epsilon",
+                                   "adam_betas": (0.9, 0.999)}
+
+
 def head_steps(cfg: dict[str, Any]) -> int:
     """The head's training steps: ``warmup_steps + finetune_steps``."""
     return int(cfg["warmup_steps"]) + int(cfg["finetune_steps"])

@@ -71,8 +71,7 @@ class DiffusionNetwork(nn.Module):
                                   cfg["down_dims"], cfg["step_embed_dim"], cfg["kernel_size"],
                                   cfg["n_groups"], cfg["num_train_timesteps"],
                                   cfg["num_inference_steps"],
-                                  cfg.get("ddim_spacing", "leading"),
-                                  cfg.get("prediction_type", "epsilon"))
+                                  cfg["ddim_spacing"], cfg["prediction_type"])
 
     def _build_context(self, cfg: dict[str, Any], spec: dict[str, Any]) -> int:
         """Build the parts between the encoders and the head; returns the size of what they

@@ -35,8 +35,8 @@ import torch
 
 from camp.base import BasePolicy
 from camp.data.flat import lowdim_columns
-from camp.policies.camp.configuration import MEMORY_PARAMS, MemoryParams
-from camp.policies.dp.configuration import PRESETS, head_steps, validate
+from camp.policies.camp.configuration import MEMORY_LEGACY_DEFAULTS, MEMORY_PARAMS, MemoryParams
+from camp.policies.dp.configuration import LEGACY_DEFAULTS, PRESETS, head_steps, validate
 from camp.policies.dp.modeling import DiffusionNetwork
 from camp.policies.dp.training import HeadTrainer
 
@@ -135,6 +135,7 @@ class DiffusionEstimator(BasePolicy):
     log_every: int | None = None
 
     _presets = PRESETS
+    _legacy_defaults = {**LEGACY_DEFAULTS, **MEMORY_LEGACY_DEFAULTS}
     _special = ("n_obs_steps",)
     _transient = ("_noise_gen", "_fast_head")
     _kept_on_reset = ("noise_key",)

@@ -178,7 +178,7 @@ class HeadTrainer(Trainer):
             for p in g["params"]:
                 p.requires_grad_(True)
         opt = adamw(groups, lr=cfg["lr"], weight_decay=cfg["weight_decay"],
-                    betas=tuple(cfg.get("adam_betas", (0.9, 0.999))))
+                    betas=tuple(cfg["adam_betas"]))
         sched = cosine_schedule(opt, cfg["lr_warmup_steps"], steps)
         saved = self.state.take("head") if self.state is not None else None
         start = 0
