@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import torch
@@ -76,6 +77,15 @@ def test_curve_evaluates_each_snapshot_once_and_plots(tmp_path):
     assert res.exit_code == 0, res.output
     saved = json.loads((tmp_path / "c2.json").read_text())
     assert saved["runs"]["dp"] == json.loads(json.dumps(pts))
+    # two runs under one name are one recipe's training seeds: kept apart and pooled
+    shutil.copytree(run, tmp_path / "run_s1")
+    res = CliRunner().invoke(cli, ["curve", "--task", "MemoryT/PushT-v0", "--run", f"dp={run}",
+                                   "--run", f"dp={tmp_path / 'run_s1'}", "--episodes", "2",
+                                   "--quiet", "--out", str(tmp_path / "c3")])
+    assert res.exit_code == 0, res.output
+    saved = json.loads((tmp_path / "c3.json").read_text())["runs"]
+    assert sorted(saved) == ["dp (run)", "dp (run_s1)", "dp, 2 runs pooled"]
+    assert [p["n_episodes"] for p in saved["dp, 2 runs pooled"]] == [4, 4]
 
 
 def test_curve_names_the_fix_for_a_run_without_snapshots(tmp_path):

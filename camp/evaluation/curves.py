@@ -74,9 +74,11 @@ def curve_point(info: dict, result: dict) -> dict[str, Any]:
             "progress": prog}
 
 
-def write_curves(runs: dict[str, list[dict]], out: str | Path, title: str = "") -> dict[str, Path]:
+def write_curves(runs: dict[str, list[dict]], out: str | Path, title: str = "",
+                 plotted: Sequence[str] | None = None) -> dict[str, Path]:
     """Write ``out.json``, ``out.md`` (a table per run) and ``out.png`` (success and, where the
-    task measures one, its progress against head steps and against CPU minutes)."""
+    task measures one, its progress against head steps and against CPU minutes) of the runs
+    named in ``plotted`` (default: all; the tables hold every run)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     paths = {"json": out.with_suffix(".json"), "md": out.with_suffix(".md"),
@@ -94,7 +96,7 @@ def write_curves(runs: dict[str, list[dict]], out: str | Path, title: str = "") 
                          f"{fails} |")
         lines.append("")
     paths["md"].write_text("\n".join(lines))
-    plot_curves(runs, paths["png"], title)
+    plot_curves(runs if plotted is None else {n: runs[n] for n in plotted}, paths["png"], title)
     return paths
 
 
