@@ -15,9 +15,12 @@ explicit parameter overrides it (``DiffusionPolicy(preset="cpu", finetune_steps=
     ``spec/platform.md``), head batches of 64 instead of 256 for 3x the steps in a little more
     time (a step costs 40 ms at 64 and 110 ms at 256 on one thread; Multi-Goals CAMP, 200
     demos: 26% after 8k steps at 256, 36% after 24k at 64), and larger learning rates than the
-    paper. At this budget CAMP's head barely uses the memory; 4x the head steps
-    (``warmup_steps=48000, finetune_steps=48000``, ~100 min for CAMP) gave Multi-Goals CAMP 52%
-    against DP 41% over two seeds (``docs/results/memory_t``).
+    paper. The head predicts the clean chunk (``prediction_type="sample"``), not the noise:
+    at this budget that took Multi-Goals from CAMP 10% / DP 15% to 45% / 37% (two training
+    seeds each, 100 episodes) and Block-Swap CAMP from 1% to 10%, kept Push-T DP at its level
+    (90 against 94%) and left Probe-Insert DP where it was (8%)
+    (``docs/results/learning_curves``). Tables made before 2026-12-24 used the noise target;
+    their checkpoints load and compare as that (``LEGACY_DEFAULTS``).
 ``paper``
     The paper's hyperparameters (its appendix table): H 8, DDPM 100 / DDIM 16, EMA power 0.75,
     batch 256, AdamW lr 1e-4, weight decay 1e-6, cosine schedule; Diffusion Policy's U-Net
@@ -60,7 +63,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "cpu": {**_COMMON,
             "down_dims": (32, 64, 128), "step_embed_dim": 64, "encoder_width": 32,
             "warmup_steps": 12000, "finetune_steps": 12000, "batch_size": 64, "lr": 3e-4,
-            "lr_warmup_steps": 200, "log_every": 50},
+            "lr_warmup_steps": 200, "log_every": 50, "prediction_type": "sample"},
     "smoke": {**_COMMON,
               "lowdim_feature_dim": 16, "image_feature_dim": 16, "encoder_width": 8,
               "num_keypoints": 8, "horizon": 4, "n_action_steps": 4, "down_dims": (32, 64),
