@@ -818,9 +818,13 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
     return path
 
 
+#: the head's training loss in a run's metrics.jsonl, per method kind, and its legend suffix
+_HEAD_LOSSES = (("train/loss_dp", ""), ("train/loss_l1", " (L1)"))
+
+
 def plot_training_curves(out: Path, path: Path) -> Path | None:
-    """One panel per task: the head's diffusion loss over training, for every run in
-    ``out/runs`` (a curve still falling at the end says the budget is short)."""
+    """One panel per task: the head's training loss (diffusion; ACT's L1) over training, for
+    every run in ``out/runs`` (a curve still falling at the end says the budget is short)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -836,12 +840,14 @@ def plot_training_curves(out: Path, path: Path) -> Path | None:
     fig, axes = plt.subplots(1, len(runs), figsize=(4 * len(runs), 3.2), squeeze=False)
     for ax, (task, items) in zip(axes[0], runs.items()):
         for label, rows in items:
-            head = [(r["step"], r["train/loss_dp"]) for r in rows if "train/loss_dp" in r]
-            if head:
-                ax.plot(*zip(*head), label=label, lw=1)
+            for key, suffix in _HEAD_LOSSES:
+                head = [(r["step"], r[key]) for r in rows if key in r]
+                if head:
+                    ax.plot(*zip(*head), label=label + suffix, lw=1)
+                    break
         ax.set_yscale("log")
         ax.set_xlabel("head step")
-        ax.set_ylabel("diffusion loss")
+        ax.set_ylabel("head loss")
         ax.set_title(_short_name(task), fontsize=10)
         ax.legend(fontsize=7)
     fig.tight_layout()
