@@ -661,6 +661,32 @@ def saved_folder(path: str | Path) -> Path:
     return path
 
 
+def setting_differences(model_dir: str | Path, est: BasePolicy) -> dict[str, tuple[Any, Any]]:
+    """``{key: (saved, asked)}`` where the policy saved in ``model_dir`` was trained with another
+    value than ``est`` would train with (its preset and overrides resolved).
+
+    A key the saved config lacks takes the value models had before it existed where that is
+    known (``type(est)._legacy_defaults``) and is not compared otherwise. Raises ``ValueError``
+    naming the folder when its ``config.json`` cannot be read.
+    """
+    path = Path(model_dir) / "config.json"
+    try:
+        record = json.loads(path.read_text())
+        saved = record.get("config")
+    except (OSError, ValueError, AttributeError) as e:
+        raise ValueError(f"{path} is unreadable ({e}): delete {model_dir} to train it again") from e
+    if not isinstance(saved, dict):
+        return {}
+    asked = jsonable(est._resolved_config())
+    saved = {**jsonable(type(est)._legacy_defaults), **saved}
+    # the policy class and training seed are beside the config (a variant's switches are in it)
+    for key, value in (("class", type(est).__name__), ("seed", int(est.seed))):
+        there = record.get(key, (record.get("params") or {}).get(key))
+        if there is not None:
+            saved[key], asked[key] = there, value
+    return {k: (saved[k], asked[k]) for k in sorted(set(saved) & set(asked)) if saved[k] != asked[k]}
+
+
 def load(path: str | Path, device: str | None = None) -> BasePolicy:
     """Load any saved policy (a saved folder, or a run folder holding ``checkpoint/``)."""
     return BasePolicy.load(path, device=device)

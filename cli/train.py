@@ -79,6 +79,8 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
     folder = Path(run_dir) if run_dir is not None else Path(out) / run_name(task, method, seed)
     click.get_current_context().meta[RESUME_HINT] = \
         f"resume: the same command with --run-dir {folder}"
+    if _finished(folder, est, task, demos, snapshot_every):
+        return
     if num_processes > 1 and "LOCAL_RANK" not in os.environ:
         _launch(num_processes, folder, task, demos, method, preset, seed, device, overrides,
                 snapshot_every, quiet)
@@ -89,6 +91,26 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
     est.fit(dataset, run_dir=folder, snapshot_every=snapshot_every)
     if main:
         _say_next(task, demos, folder, snapshot_every)
+
+
+def _finished(folder: Path, est, task: str, demos: str, snapshot_every: int) -> bool:
+    """True (and says so) when ``folder`` holds this command's finished training: rerunning the
+    command that made it is then a no-op, not a new training over its checkpoint. A finished
+    training of another setting is refused, naming the fix."""
+    from camp.base import setting_differences
+
+    done = folder / "checkpoint" / "meta.json"
+    if not done.exists() or (folder / "train_state.pt").exists():
+        return False  # nothing trained yet, or a training to resume
+    differ = setting_differences(folder / "checkpoint", est)
+    if differ:
+        shown = ", ".join(f"{k}={a!r} there, {b!r} here" for k, (a, b) in list(differ.items())[:4])
+        raise click.UsageError(f"{folder} holds a finished training of another setting ({shown}): "
+                               f"pass a new --run-dir, or delete {folder / 'checkpoint'} to "
+                               "train this one over it")
+    click.echo(f"{folder} holds this training, finished: nothing to do")
+    _say_next(task, demos, folder, snapshot_every)
+    return True
 
 
 def _say_next(task: str, demos: str, folder: Path, snapshot_every: int) -> None:

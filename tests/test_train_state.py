@@ -166,6 +166,18 @@ def test_cli_train_stopped_then_resumed_with_run_dir(data, tmp_path, monkeypatch
     res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)])
     assert res.exit_code == 0, res.output
     assert (run_dir / "checkpoint").is_dir() and not (run_dir / FILE_NAME).exists()
+    # the same command once more does not train again over the finished checkpoint
+    weights = run_dir / "checkpoint" / "model.safetensors"
+    before = (weights.stat().st_mtime_ns, weights.read_bytes())
+    res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)])
+    assert res.exit_code == 0 and "finished: nothing to do" in res.output, res.output
+    assert "camp-cli eval" in res.output
+    # another setting or seed into that folder is refused, and the checkpoint is left as it was
+    for extra, named in ((["--set", "lr=0.005"], "lr="), (["--seed", "3"], "seed=0 there, 3 here")):
+        res = CliRunner().invoke(cli, args + ["--run-dir", str(run_dir)] + extra)
+        assert res.exit_code == 2 and "finished training of another setting" in res.output
+        assert named in res.output and "new --run-dir" in res.output, res.output
+    assert (weights.stat().st_mtime_ns, weights.read_bytes()) == before
 
 
 def test_cli_bench_stopped_in_training_resumes_by_the_same_command(tmp_path, monkeypatch):

@@ -305,22 +305,11 @@ def _alive(pid: int) -> bool:
 def _check_same_setting(model_dir: Path, est: Any, cfg: BenchConfig) -> None:
     """Refuse to count a model of this run folder that was trained with another setting (other
     ``--set`` values or preset) as this bench's: its evaluation would go into the wrong table."""
-    try:
-        saved = json.loads((model_dir / "config.json").read_text()).get("config")
-    except (OSError, ValueError) as e:
-        raise ValueError(f"{model_dir / 'config.json'} is unreadable ({e}): delete {model_dir} "
-                         f"to train it again") from e
-    if not isinstance(saved, dict):
-        return
-    from camp.base import jsonable  # torch: imported once a model is at hand
+    from camp.base import setting_differences  # torch: imported once a model is at hand
 
-    asked = jsonable(est._resolved_config())
-    # a key the saved config lacks: the value models had before it existed if that is known
-    # (type(est)._legacy_defaults), else the key is not compared
-    saved = {**jsonable(type(est)._legacy_defaults), **saved}
-    differ = sorted(k for k in set(saved) & set(asked) if saved[k] != asked[k])
+    differ = setting_differences(model_dir, est)
     if differ:
-        shown = ", ".join(f"{k}={saved[k]!r} there, {asked[k]!r} here" for k in differ[:4])
+        shown = ", ".join(f"{k}={a!r} there, {b!r} here" for k, (a, b) in list(differ.items())[:4])
         raise ValueError(f"{model_dir} was trained with another setting ({shown}): rerun this "
                          f"folder's own command (the --preset and --set it was made with; "
                          f"{cfg.out}/summary.json records it) or use a new --out")
