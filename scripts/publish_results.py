@@ -51,8 +51,11 @@ def main() -> None:
     if not (run / "summary.json").exists():
         raise SystemExit(f"{run} has no summary.json: run camp-cli bench --out {run} first")
     dest.mkdir(parents=True, exist_ok=True)
+    # a data-scaling table's plot is data_scaling.png (summary.png may be left from a one-count run)
+    scaling = "scaling" in json.loads((run / "summary.json").read_text())
+    plot = "data_scaling.png" if scaling else "summary.png"
     for src, name in [("summary.json", f"{args.name}.json"), ("summary.md", f"{args.name}.md"),
-                      ("summary.png", f"{args.name}.png"),
+                      (plot, f"{args.name}.png"),
                       ("training_curves.png", f"{args.name}_training_curves.png")]:
         if (run / src).exists():
             shutil.copyfile(run / src, dest / name)
