@@ -687,6 +687,11 @@ def setting_differences(model_dir: str | Path, est: BasePolicy) -> dict[str, tup
     return {k: (saved[k], asked[k]) for k in sorted(set(saved) & set(asked)) if saved[k] != asked[k]}
 
 
+def describe_differences(differ: dict[str, tuple[Any, Any]], most: int = 4) -> str:
+    """``"lr=0.002 there, 0.001 here, ..."``: the first ``most`` of :func:`setting_differences`."""
+    return ", ".join(f"{k}={a!r} there, {b!r} here" for k, (a, b) in list(differ.items())[:most])
+
+
 def load(path: str | Path, device: str | None = None) -> BasePolicy:
     """Load any saved policy (a saved folder, or a run folder holding ``checkpoint/``)."""
     return BasePolicy.load(path, device=device)

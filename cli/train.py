@@ -97,14 +97,14 @@ def _finished(folder: Path, est, task: str, demos: str, snapshot_every: int) -> 
     """True (and says so) when ``folder`` holds this command's finished training: rerunning the
     command that made it is then a no-op, not a new training over its checkpoint. A finished
     training of another setting is refused, naming the fix."""
-    from camp.base import setting_differences
+    from camp.base import describe_differences, setting_differences
 
     done = folder / "checkpoint" / "meta.json"
     if not done.exists() or (folder / "train_state.pt").exists():
         return False  # nothing trained yet, or a training to resume
     differ = setting_differences(folder / "checkpoint", est)
     if differ:
-        shown = ", ".join(f"{k}={a!r} there, {b!r} here" for k, (a, b) in list(differ.items())[:4])
+        shown = describe_differences(differ)
         raise click.UsageError(f"{folder} holds a finished training of another setting ({shown}): "
                                f"pass a new --run-dir, or delete {folder / 'checkpoint'} to "
                                "train this one over it")

@@ -305,11 +305,11 @@ def _alive(pid: int) -> bool:
 def _check_same_setting(model_dir: Path, est: Any, cfg: BenchConfig) -> None:
     """Refuse to count a model of this run folder that was trained with another setting (other
     ``--set`` values or preset) as this bench's: its evaluation would go into the wrong table."""
-    from camp.base import setting_differences  # torch: imported once a model is at hand
+    from camp.base import describe_differences, setting_differences  # torch: imported once a model is at hand
 
     differ = setting_differences(model_dir, est)
     if differ:
-        shown = ", ".join(f"{k}={a!r} there, {b!r} here" for k, (a, b) in list(differ.items())[:4])
+        shown = describe_differences(differ)
         raise ValueError(f"{model_dir} was trained with another setting ({shown}): rerun this "
                          f"folder's own command (the --preset and --set it was made with; "
                          f"{cfg.out}/summary.json records it) or use a new --out")
