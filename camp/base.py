@@ -684,7 +684,8 @@ def setting_differences(model_dir: str | Path, est: BasePolicy) -> dict[str, tup
         there = record.get(key, (record.get("params") or {}).get(key))
         if there is not None:
             saved[key], asked[key] = there, value
-    return {k: (saved[k], asked[k]) for k in sorted(set(saved) & set(asked)) if saved[k] != asked[k]}
+    common = sorted(set(saved) & set(asked))
+    return {k: (saved[k], asked[k]) for k in common if saved[k] != asked[k]}
 
 
 def describe_differences(differ: dict[str, tuple[Any, Any]], most: int = 4) -> str:

@@ -305,7 +305,8 @@ def _alive(pid: int) -> bool:
 def _check_same_setting(model_dir: Path, est: Any, cfg: BenchConfig) -> None:
     """Refuse to count a model of this run folder that was trained with another setting (other
     ``--set`` values or preset) as this bench's: its evaluation would go into the wrong table."""
-    from camp.base import describe_differences, setting_differences  # torch: imported once a model is at hand
+    # torch: imported once a model is at hand
+    from camp.base import describe_differences, setting_differences
 
     differ = setting_differences(model_dir, est)
     if differ:

@@ -17,8 +17,9 @@ explicit parameter overrides it (``DiffusionPolicy(preset="cpu", finetune_steps=
     demos: 26% after 8k steps at 256, 36% after 24k at 64), and larger learning rates than the
     paper. The head predicts the clean chunk (``prediction_type="sample"``), not the noise:
     at this budget that took Multi-Goals from CAMP 10% / DP 15% (two training seeds) to 41% /
-    35% (three, 150 episodes each), Block-Swap CAMP from 1% to 10% and Probe-Insert CAMP from 7% to
-    26%, kept Push-T DP at its level (90 against 94%) and left Probe-Insert DP where it was (8%)
+    35% (three, 150 episodes each), Block-Swap CAMP from 1% to 10% and Probe-Insert CAMP from
+    7% to 26%, kept Push-T at its level (DP 90 against 94%; CAMP 88) and left Probe-Insert DP
+    where it was (8%)
     (``docs/results/learning_curves``). Tables made before 2026-12-24 used the noise target;
     their checkpoints load and compare as that (``LEGACY_DEFAULTS``).
 ``paper``
