@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from camp.evaluation import difference_interval
-from camp.evaluation.bench import BenchConfig, markdown_table, run_bench
+from camp.evaluation.bench import BenchConfig, markdown_table, plot_summary, run_bench
 
 
 def test_bench_runs_and_resumes_without_redoing_steps(tmp_path, capsys):
@@ -94,6 +94,16 @@ def test_markdown_table_puts_paper_numbers_beside_ours():
         "dp": {"success_rate": 0.62, "ci95": [0.48, 0.74], "paper": 48.0, "train_seeds": [0]}}
     assert ("| MemoryManip/FindSoda-v1 | - | 62 | 62 [48, 74] | 48 | 0 |"
             in markdown_table(summary, ["camp", "dp"]))
+
+
+def test_summary_plot_draws_a_perfect_row(tmp_path):
+    # a 100% model whose stored interval misses 1 by rounding (as files written before the
+    # Wilson bounds were exact have it) and a 0% one: the plot used to fail on the negative error
+    summary = {"tasks": {"MemoryManip/FindSoda-v1": {
+        "camp": {"success_rate": 1.0, "ci95": [0.9286, 0.9999999999999999], "paper": 62.0},
+        "dp": {"success_rate": 0.0, "ci95": [1e-17, 0.0713], "paper": 48.0}}}}
+    path = plot_summary(summary, ["camp", "dp"], tmp_path / "summary.png")
+    assert path.stat().st_size > 1000
 
 
 def test_evaluation_records_how_far_each_episode_got():

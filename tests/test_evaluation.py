@@ -24,7 +24,7 @@ def test_wilson_interval_known_values():
     lo, hi = wilson_interval(0, 50)
     assert lo == 0.0 and 0.05 < hi < 0.08  # never the degenerate [0, 0] of the normal interval
     lo, hi = wilson_interval(50, 50)
-    assert hi == pytest.approx(1.0) and 0.92 < lo < 0.95
+    assert hi == 1.0 and 0.92 < lo < 0.95  # exactly: a 100% bar's error must not be negative
 
 
 

@@ -791,6 +791,7 @@ def plot_summary(summary: dict, methods: list[str], path: Path) -> Path:
         rates = [summary["tasks"][t].get(m, {}).get("success_rate", np.nan) * 100 for t in tasks]
         cis = [summary["tasks"][t].get(m, {}).get("ci95", [np.nan, np.nan]) for t in tasks]
         err = np.array([[r - 100 * c[0], 100 * c[1] - r] for r, c in zip(rates, cis)]).T
+        err = np.clip(err, 0.0, None)  # intervals read from older files may miss by rounding
         pos = x + (i - (len(methods) - 1) / 2) * width
         ax.bar(pos, rates, width, yerr=list(map(list, err)), capsize=3, label=f"{m} (ours)")
         paper = [PAPER_RESULTS.get(t, {}).get(m, np.nan) for t in tasks]

@@ -41,7 +41,11 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
     denom = 1 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    # at 0 and n successes the bound is exactly 0 or 1; the floating-point sum misses it by
+    # 1e-16, which made a 100% bar's upper error negative (matplotlib refuses to draw it)
+    lo = 0.0 if successes == 0 else max(0.0, centre - half)
+    hi = 1.0 if successes == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 def difference_interval(successes_a: int, n_a: int, successes_b: int, n_b: int,
