@@ -20,22 +20,37 @@ import shutil
 from pathlib import Path
 
 
+#: progress keys that mark a task's memory failure inside a time-out, for tasks that have no
+#: failure state (the episode runs on): an Open-Door episode that re-enters a locked handle it
+#: had already pulled has made the task's memory error, though it ends by the step limit
+MEMORY_FAILURES_IN_TIMEOUTS = {"locked_rehooks_max": "rehooked_locked_handle"}
+
+
 def outcome_table(evals: list[Path]) -> str:
     """Markdown: per evaluation, successes, time-outs and each task failure mode, and the mean
-    steps: whether a policy lacked the skill (time-outs) or the memory (the task's failure)."""
-    rows, modes = [], set()
+    steps: whether a policy lacked the skill (time-outs) or the memory (the task's failure).
+    A time-out that made a memory error of :data:`MEMORY_FAILURES_IN_TIMEOUTS` is counted in its
+    column, marked "(in time-outs)", as well as in the time-outs ("-" where the evaluation did
+    not measure it)."""
+    rows, modes, in_timeouts = [], set(), set()
     for f in evals:
         r = json.loads(f.read_text())
         eps = r["episodes"]
         fails = collections.Counter(e["failure"] for e in eps if e["failure"] is not None)
-        timeouts = sum(1 for e in eps if not e["success"] and e["failure"] is None)
+        timeouts = [e for e in eps if not e["success"] and e["failure"] is None]
         modes |= set(fails)
-        rows.append((f.stem, r["n_success"], len(eps), timeouts, fails, r["mean_steps"]))
-    modes = sorted(modes)
-    head = "| model | success | time-outs | " + "".join(f"`{m}` | " for m in modes) + "mean steps |"
+        for key, mode in MEMORY_FAILURES_IN_TIMEOUTS.items():
+            hits = sum(1 for e in timeouts if e.get("progress", {}).get(key, 0) > 0)
+            if any(key in e.get("progress", {}) for e in eps):
+                fails[mode] = hits
+                in_timeouts.add(mode)
+        rows.append((f.stem, r["n_success"], len(eps), len(timeouts), fails, r["mean_steps"]))
+    modes = sorted(modes) + sorted(in_timeouts)
+    names = [f"`{m}` (in time-outs)" if m in in_timeouts else f"`{m}`" for m in modes]
+    head = "| model | success | time-outs | " + "".join(f"{n} | " for n in names) + "mean steps |"
     lines = [head, "|---|---|---|" + "---|" * len(modes) + "---|"]
     for name, ok, n, to, fails, steps in rows:
-        cells = "".join(f"{fails.get(m, 0)} | " for m in modes)
+        cells = "".join(f"{fails.get(m, '-' if m in in_timeouts else 0)} | " for m in modes)
         lines.append(f"| {name} | {ok}/{n} | {to} | {cells}{steps:.0f} |")
     return "\n".join(lines) + "\n"
 
