@@ -38,7 +38,7 @@ def aim_at_nominal(env) -> None:
     u = env.unwrapped
     real = u.privileged_info
     # block i's target is the other block's start: the nominal centre of the other slot
-    nominal = np.array(SLOT_CENTERS, float)[u._assignment][::-1]
+    nominal = np.array(SLOT_CENTERS, float)[real()["assignment"]][::-1]
 
     def nominal_info() -> dict:
         info = real()

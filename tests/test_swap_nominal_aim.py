@@ -19,10 +19,11 @@ def test_nominal_aim_replaces_only_what_the_expert_reads(task):
         env.reset(seed=seed)
         u = env.unwrapped
         true_targets = u.targets().copy()
+        assignment = u.privileged_info()["assignment"]
         script.aim_at_nominal(env)
         info = u.privileged_info()
         # block i goes to the centre of the slot the other block started in
-        other_slot = u._assignment[::-1]
+        other_slot = assignment[::-1]
         np.testing.assert_allclose(info["targets"], np.array(SLOT_CENTERS)[other_slot])
         assert not np.allclose(info["targets"], true_targets)   # the jitter is gone
         cogs = np.array([u.sim.block_cog(k) for k in range(2)])
