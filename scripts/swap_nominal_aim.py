@@ -36,7 +36,8 @@ def aim_at_nominal(env) -> None:
     the errors against them), which is all the Swap expert reads of where the blocks started.
     The env's own success test still uses the true places."""
     u = env.unwrapped
-    real = u.privileged_info
+    # the class's method, so that patching again after the next reset does not nest wrappers
+    real = type(u).privileged_info.__get__(u)
     # block i's target is the other block's start: the nominal centre of the other slot
     nominal = np.array(SLOT_CENTERS, float)[real()["assignment"]][::-1]
 
