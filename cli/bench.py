@@ -28,7 +28,9 @@ from cli import RESUME_HINT
               help="Training seeds (repeatable; default: the preset's).")
 @click.option("--episodes", "eval_episodes", type=click.IntRange(min=1), default=None,
               help="Evaluation episodes per model (default: the preset's).")
-@click.option("--workers", type=click.IntRange(min=1), default=None, help="Rollout processes.")
+@click.option("--workers", type=click.IntRange(min=1), default=None,
+              help="Processes for rollouts: evaluation and demonstration collection (with --jobs, "
+                   "one each unless given).")
 @click.option("--obs-mode", default=None,
               help="Observation mode of demos and evaluation (default: the preset's; state for "
                    "memory-manip).")

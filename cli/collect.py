@@ -24,10 +24,12 @@ import click
                    "its motion planner emits; pd_ee_pose works too).")
 @click.option("--max-steps", type=click.IntRange(min=1), default=None,
               help="Episode limit instead of the task's default.")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Processes running the expert (one env each); the file is the same as with 1.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
             max_attempts: int | None, action_noise: float, control_mode: str | None,
-            max_steps: int | None, quiet: bool) -> None:
+            max_steps: int | None, workers: int, quiet: bool) -> None:
     """Collect expert demonstrations; only successful episodes are kept."""
     from camp.evaluation.demos import collect_demonstrations
 
@@ -41,7 +43,8 @@ def collect(task_id: str, episodes: int, seed: int, out: str, obs_mode: str,
     try:
         summary = collect_demonstrations(task_id, episodes, seed, out, obs_mode=obs_mode,
                                          max_attempts=max_attempts, progress=not quiet,
-                                         action_noise=action_noise, env_kwargs=env_kwargs)
+                                         action_noise=action_noise, env_kwargs=env_kwargs,
+                                         workers=workers)
     except (ValueError, RuntimeError) as e:
         raise click.ClickException(str(e)) from e
     click.echo(f"wrote {summary.successes} episodes to {summary.path} "

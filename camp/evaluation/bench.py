@@ -232,7 +232,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
             else:
                 _collect_once(demos, lambda path: collect_demonstrations(
                     task, n_demos, DEMO_SEED, path, obs_mode=obs_mode, progress=progress,
-                    action_noise=cfg.action_noise), f"{task}: {n_demos} demonstrations")
+                    action_noise=cfg.action_noise, workers=workers),
+                    f"{task}: {n_demos} demonstrations")
             demo_seeds[(n_demos, task)] = [ep.seed for ep in load_dataset(demos)]
         name = f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}"
         model_dir = out / "models" / name

@@ -16,6 +16,7 @@ replay stays exact) and ``expert_actions`` (the labels a policy learns).
 from __future__ import annotations
 
 import inspect
+import multiprocessing as mp
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -177,7 +178,7 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
                            obs_mode: str = "state", max_attempts: int | None = None,
                            env_kwargs: dict | None = None, progress: bool = True,
                            make_env: Callable | None = None,
-                           action_noise: float = 0.0) -> CollectionSummary:
+                           action_noise: float = 0.0, workers: int = 1) -> CollectionSummary:
     """Collect ``episodes`` successful expert demonstrations of ``task_id`` into ``out`` (.h5).
 
     Parameters
@@ -197,7 +198,13 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
     action_noise
         Inject :class:`ActionNoise` of this size (a fraction of the action range, e.g. 0.02 is
         ~10 px on Push-T) into the executed actions and record the expert's as labels; 0: none.
+    workers
+        Run the attempts on this many processes (one env and expert each). The file is the one a
+        single process writes: episodes are kept in seed order and the tally stops at the
+        ``episodes``-th success; attempts run ahead of it are discarded.
     """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
     if action_noise < 0:
         raise ValueError(f"action_noise must be >= 0 (a fraction of the action range), "
                          f"got {action_noise}")
@@ -220,27 +227,73 @@ def collect_demonstrations(task_id: str, episodes: int, seed: int, out: str | Pa
     bar = progress_bar(total=episodes, desc=f"collect {task_id}", unit="demo", disable=not progress)
     with DatasetWriter(out, env_id, rec_kwargs, max_steps, getattr(env.unwrapped, "control_mode", None),
                        source=source) as writer:
-        while len(kept) < episodes and attempts < max_attempts:
-            episode_seed = seed + attempts
-            attempts += 1
-            ep = run_episode(env, expert, episode_seed, action_noise=action_noise)
-            writer.expert = {"attempts": attempts, "successes": len(kept) + int(ep["is_success"])}
-            if not ep["is_success"]:
-                bar.set_postfix(attempts=attempts, failed=attempts - len(kept) - 1)
-                continue
-            writer.add_episode(ep["obs"], ep["actions"], ep["env_states"], ep["rewards"],
-                               ep["terminated"], ep["truncated"], ep["success"],
-                               seed=episode_seed, reset_kwargs={"seed": episode_seed},
-                               expert_actions=ep["expert_actions"])
-            kept.append(episode_seed)
-            bar.update(1)
-            bar.set_postfix(attempts=attempts)
+        runs = _attempts(env, expert, task_id, obs_mode, env_kwargs, make_env,
+                         range(seed, seed + max_attempts), action_noise, workers)
+        try:
+            for episode_seed, ep in runs:
+                attempts += 1
+                writer.expert = {"attempts": attempts, "successes": len(kept) + int(ep["is_success"])}
+                if not ep["is_success"]:
+                    bar.set_postfix(attempts=attempts, failed=attempts - len(kept) - 1)
+                    continue
+                writer.add_episode(ep["obs"], ep["actions"], ep["env_states"], ep["rewards"],
+                                   ep["terminated"], ep["truncated"], ep["success"],
+                                   seed=episode_seed, reset_kwargs={"seed": episode_seed},
+                                   expert_actions=ep["expert_actions"])
+                kept.append(episode_seed)
+                bar.update(1)
+                bar.set_postfix(attempts=attempts)
+                if len(kept) == episodes:
+                    break
+        finally:  # stops the pool's attempts run ahead before the file is closed
+            runs.close()
     bar.close()
     env.close()
     if len(kept) < episodes:
         raise RuntimeError(f"the expert succeeded in only {len(kept)} of {attempts} attempts on "
                            f"{task_id}; {out} holds those. Raise --max-attempts to collect more.")
     return CollectionSummary(Path(out), attempts, len(kept), kept)
+
+
+def _attempts(env, expert, task_id: str, obs_mode: str, env_kwargs: dict,
+              make_env: Callable | None, seeds: range, action_noise: float, workers: int):
+    """``(seed, episode)`` of the expert's attempts, in seed order; lazily, so the caller stops
+    them. With ``workers > 1`` they run on a pool of processes, each with its own env and
+    expert, and are handed back in order (the caller's own env then only records the metadata)."""
+    if workers == 1:
+        for s in seeds:
+            yield s, run_episode(env, expert, s, action_noise=action_noise)
+        return
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, initializer=_collect_init,
+                  initargs=(task_id, obs_mode, env_kwargs, make_env)) as pool:
+        # ordered: a result waits for the earlier seeds, so the kept set is the serial one
+        for s, ep in zip(seeds, pool.imap(_collect_job, [(s, action_noise) for s in seeds])):
+            yield s, ep
+        # leaving the ``with`` (also when the caller stops early) terminates the pool
+
+
+_COLLECTOR: dict[str, Any] = {}
+
+
+def _collect_init(task_id: str, obs_mode: str, env_kwargs: dict, make_env: Callable | None) -> None:
+    """One collecting process's env and expert. An error is kept for its first job to raise
+    in the parent (a Pool whose initializer fails restarts processes forever)."""
+    import torch
+
+    try:
+        torch.set_num_threads(1)
+        env = (make_env or envs.make_env)(task_id, obs_mode=obs_mode, **env_kwargs)
+        _COLLECTOR.update(env=env, expert=envs.make_expert(env, task_id))
+    except Exception as e:
+        _COLLECTOR["error"] = e
+
+
+def _collect_job(job: tuple[int, float]) -> dict:
+    if "error" in _COLLECTOR:
+        raise _COLLECTOR["error"]
+    seed, action_noise = job
+    return run_episode(_COLLECTOR["env"], _COLLECTOR["expert"], seed, action_noise=action_noise)
 
 
 # ---------------------------------------------------------------------------------------------
