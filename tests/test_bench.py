@@ -261,6 +261,24 @@ def test_ablation_table_rows_per_switch_with_failure_kinds(tmp_path):
     assert "| camp | - | 94 | - | - | - | - |" in table
 
 
+def test_ablation_table_reads_the_losses_an_evaluation_carries(tmp_path):
+    """Evaluations copied into another folder without their models keep the L_rec column; a
+    joint-schedule model has no warm-up to report."""
+    from camp.evaluation.bench import summarize
+
+    for method, rec in [("camp-freeze", {"before": 4.9, "after": 4.9}), ("camp-joint", {"after": 60.3})]:
+        path = tmp_path / "evals" / f"MemoryT_MultiGoals-v0__{method}__320__s0.json"
+        _fake_eval(path, 10, 50, {})
+        r = json.loads(path.read_text())
+        r["config"] = {"rec_loss": rec}
+        path.write_text(json.dumps(r))
+    cfg = BenchConfig(suite="ablations", preset="cpu", out=tmp_path)
+    summarize(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp-freeze", "camp-joint"], [0], 320, cfg)
+    table = (tmp_path / "summary.md").read_text()
+    assert "| goals 2.5/3 | 4.90 -> 4.90 |" in table
+    assert "| goals 2.5/3 | none (no warm-up) -> 60.30 |" in table
+
+
 def test_data_scaling_run_writes_the_curve_and_resumes(tmp_path, capsys):
     cfg = BenchConfig(suite="data-scaling", preset="smoke", out=tmp_path, methods=["dp"],
                       demo_counts=[2, 3], train_seeds=[0], eval_episodes=1, n_videos=0,
@@ -373,3 +391,16 @@ def test_table_says_per_task_leads_with_difference_intervals_and_the_averages(tm
             "averages camp 67.3, dp 59.3 (+8.0); the paper on the same tasks: ahead on 2 of 3, "
             "61.3 against 52.0 (+9.3).") in table
     assert json.loads((tmp_path / "summary.json").read_text())["comparison"]["n_tasks"] == 3
+
+
+def test_a_camp_evaluation_records_its_models_reconstruction_losses(tmp_path):
+    cfg = BenchConfig(suite="ablations", preset="smoke", out=tmp_path, tasks=["MemoryT/MultiGoals-v0"],
+                      methods=["camp"], n_demos=2, eval_episodes=1, train_seeds=[0],
+                      obs_mode="keypoints", workers=1, n_videos=0)
+    summary = run_bench(cfg, progress=False)
+    evaluation = json.loads((tmp_path / "evals" / "MemoryT_MultiGoals-v0__camp__2__s0.json").read_text())
+    history = json.loads((tmp_path / "models" / "MemoryT_MultiGoals-v0__camp__2__s0"
+                          / "history.json").read_text())["summary"]
+    assert evaluation["config"]["rec_loss"] == {"before": history["rec_loss_before_finetune"],
+                                                "after": history["rec_loss_after_training"]}
+    assert summary["tasks"]["MemoryT/MultiGoals-v0"]["camp"]["rec_loss"] == evaluation["config"]["rec_loss"]

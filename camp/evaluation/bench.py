@@ -258,6 +258,9 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
                               n_videos=cfg.n_videos)
         res.config["n_demos"] = n_demos
         res.config["action_noise"] = cfg.action_noise
+        rec = _rec_losses(model_dir)
+        if rec:  # so that the table keeps the column where only the evaluations are copied
+            res.config["rec_loss"] = rec
         res.save(eval_path)
         _log(f"{name}: success {100 * res.success_rate:.0f}%")
     if cfg.shard is not None:  # the table is written once, from every worker's results
@@ -479,7 +482,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                 progress.append(r.get("progress", {}))
                 for kind, k in _failure_kinds(r).items():
                     failures[kind] = failures.get(kind, 0) + k
-                rec = _rec_losses(out / "models" / path.stem)
+                rec = _rec_losses(out / "models" / path.stem) or r.get("config", {}).get("rec_loss")
                 if rec:
                     rec_losses.append(rec)
             if not rates:
@@ -518,7 +521,8 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
 
 def _rec_losses(model_dir: Path) -> dict[str, float]:
     """A CAMP model's reconstruction loss on its demos at the end of the memory's warm-up and
-    after training, as its training recorded them (``history.json``; empty for other methods)."""
+    after training, as its training recorded them (``history.json``; empty for other methods;
+    no ``before`` for the ``joint`` schedule, which has no warm-up)."""
     try:
         summary = json.loads((model_dir / "history.json").read_text()).get("summary", {})
     except (OSError, ValueError):
@@ -623,7 +627,9 @@ def ablation_table(summary: dict, methods: list[str]) -> str:
 def _rec_cell(rec: dict[str, float]) -> str:
     if not rec:
         return "-"
-    return " -> ".join("?" if rec.get(k) is None else f"{rec[k]:.2f}" for k in ("before", "after"))
+    before = "none (no warm-up)" if rec.get("before") is None else f"{rec['before']:.2f}"
+    after = "?" if rec.get("after") is None else f"{rec['after']:.2f}"
+    return f"{before} -> {after}"
 
 
 def _paper_cell(task: str, method: str) -> str:
