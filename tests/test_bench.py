@@ -404,3 +404,48 @@ def test_a_camp_evaluation_records_its_models_reconstruction_losses(tmp_path):
     assert evaluation["config"]["rec_loss"] == {"before": history["rec_loss_before_finetune"],
                                                 "after": history["rec_loss_after_training"]}
     assert summary["tasks"]["MemoryT/MultiGoals-v0"]["camp"]["rec_loss"] == evaluation["config"]["rec_loss"]
+
+
+def test_ablation_claims_compare_each_switch_with_camp_on_shared_seeds(tmp_path):
+    """A switch is judged against full CAMP on the training seeds both ran (CAMP's third seed
+    is left out), and the verdict weighs the interval against 0 and against the paper's gap."""
+    from camp.evaluation.bench import summarize
+
+    counts = {"camp": [23, 21, 5], "camp-freeze": [9, 5], "camp-raw": [25, 18],
+              "camp-dft": [20, 11], "camp-novq": [45, 40]}
+    for method, per_seed in counts.items():
+        for seed, k in enumerate(per_seed):
+            _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__{method}__320__s{seed}.json",
+                       k, 50, {})
+    cfg = BenchConfig(suite="ablations", preset="cpu", out=tmp_path)
+    summary = summarize(tmp_path, ["MemoryT/MultiGoals-v0"], list(counts), [0, 1, 2], 320, cfg)
+    claims = summary["claims"]["tasks"]["MemoryT/MultiGoals-v0"]
+    freeze = claims["camp-freeze"]
+    assert freeze["seeds"] == [0, 1] and freeze["reference_success"] == [44, 100]
+    assert freeze["ci95"] == pytest.approx(list(difference_interval(14, 100, 44, 100)))
+    assert freeze["paper_difference"] == pytest.approx(-0.14)
+    # below CAMP beyond the interval, as the paper has it
+    assert freeze["verdict"] == "reproduced"
+    # holds 0 and excludes the paper's -28
+    assert claims["camp-raw"]["verdict"] == "not reproduced"
+    # -13 [-26, 0]: holds 0 at its edge and excludes the paper's -30
+    assert claims["camp-dft"]["verdict"] == "not reproduced"
+    # above CAMP beyond the interval, where the paper has it 34 below
+    assert claims["camp-novq"]["verdict"] == "reversed"
+    table = (tmp_path / "summary.md").read_text()
+    assert "| camp-freeze | -30 [-41, -18] (14/100 against 44/100) | 0, 1 | -14 | reproduced |" in table
+    assert json.loads((tmp_path / "summary.json").read_text())["claims"]["reference"] == "camp"
+
+
+def test_ablation_claim_is_inconclusive_when_the_interval_holds_zero_and_the_papers_gap(tmp_path):
+    from camp.evaluation.bench import summarize
+
+    # 10 episodes each: 2 against 5 is -30 points with an interval that holds 0 and -48
+    for method, k in [("camp", 5), ("camp-finetune", 2)]:
+        _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__{method}__320__s0.json", k, 10, {})
+    cfg = BenchConfig(suite="ablations", preset="cpu", out=tmp_path)
+    summary = summarize(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp", "camp-finetune"], [0], 320, cfg)
+    finetune = summary["claims"]["tasks"]["MemoryT/MultiGoals-v0"]["camp-finetune"]
+    lo, hi = finetune["ci95"]
+    assert lo < -0.48 < 0 < hi
+    assert finetune["verdict"] == "inconclusive"

@@ -470,6 +470,7 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         for method in methods:
             rates, n_succ, n_eps = [], 0, 0
             done_seeds, progress, failures, rec_losses = [], [], {}, []
+            per_seed_success, per_seed_episodes = [], []
             for seed in seeds:
                 path = out / "evals" / f"{tag}__{method}__{n_demos}{noise_tag}__s{seed}.json"
                 if not path.exists():
@@ -478,6 +479,8 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
                 rates.append(r["success_rate"])
                 n_succ += r["n_success"]
                 n_eps += r["n_episodes"]
+                per_seed_success.append(r["n_success"])
+                per_seed_episodes.append(r["n_episodes"])
                 done_seeds.append(seed)
                 progress.append(r.get("progress", {}))
                 for kind, k in _failure_kinds(r).items():
@@ -490,6 +493,8 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
             row[method] = {"success_rate": float(np.mean(rates)),
                            "ci95": list(wilson_interval(n_succ, n_eps)),
                            "per_seed": rates, "n_demos": n_demos, "train_seeds": done_seeds,
+                           "per_seed_success": per_seed_success,
+                           "per_seed_episodes": per_seed_episodes,
                            "eval_episodes_per_seed": n_eps // len(rates),
                            "progress": _pool_progress(progress), "failures": failures,
                            "n_success": n_succ, "n_episodes": n_eps,
@@ -507,7 +512,10 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     table = markdown_table(summary, methods)
     if cfg is not None and cfg.suite == "ablations":
-        table = ablation_table(summary, methods) + "\n" + table
+        summary["claims"] = ablation_claims(summary, methods)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        table = (ablation_table(summary, methods) + "\n" + claims_markdown(summary["claims"])
+                 + "\n" + table)
     if summary.get("comparison", {}).get("tasks"):
         table += "\n" + comparison_markdown(summary["comparison"])
     (out / "summary.md").write_text(table)
@@ -621,6 +629,67 @@ def ablation_table(summary: dict, methods: list[str]) -> str:
                          f"| {_paper_cell(task, m)} | {per_seed} | {fails} of "
                          f"{r.get('n_episodes', '?')} | {progress_cell(r.get('progress', {}))} | "
                          f"{_rec_cell(r.get('rec_loss', {}))} |")
+    return "\n".join(lines) + "\n"
+
+
+def ablation_claims(summary: dict, methods: list[str], reference: str = "camp") -> dict:
+    """Each switch's claim in the paper, tested: the switch against full CAMP on the training
+    seeds both have run (the same evaluation seeds, so the difference is the switch's and not
+    the seeds'), the difference with its 95% interval beside the paper's gap, and a verdict.
+    ``reproduced``: the interval excludes 0 on the paper's side; ``reversed``: it excludes 0 on
+    the other; ``not reproduced``: it holds 0 and excludes the paper's gap (no effect of the
+    paper's size); ``inconclusive``: it holds both."""
+    claims: dict[str, dict] = {}
+    for task, row in summary["tasks"].items():
+        ref = row.get(reference)
+        if ref is None:
+            continue
+        for m in methods:
+            r = row.get(m)
+            if m == reference or r is None or "per_seed_success" not in r:
+                continue
+            seeds = [s for s in r["train_seeds"] if s in ref["train_seeds"]]
+            if not seeds:
+                continue
+            (k_a, n_a), (k_b, n_b) = _pooled_over(r, seeds), _pooled_over(ref, seeds)
+            lo, hi = difference_interval(k_a, n_a, k_b, n_b)
+            paper_a, paper_b = r.get("paper"), ref.get("paper")
+            gap = None if paper_a is None or paper_b is None else (paper_a - paper_b) / 100
+            if gap is None or gap == 0:
+                verdict = "no paper gap"
+            elif (hi < 0 and gap < 0) or (lo > 0 and gap > 0):
+                verdict = "reproduced"
+            elif hi < 0 or lo > 0:
+                verdict = "reversed"
+            else:
+                verdict = "inconclusive" if lo <= gap <= hi else "not reproduced"
+            claims.setdefault(task, {})[m] = {
+                "seeds": seeds, "success": [k_a, n_a], "reference_success": [k_b, n_b],
+                "difference": k_a / n_a - k_b / n_b, "ci95": [lo, hi],
+                "paper_difference": gap, "verdict": verdict}
+    return {"reference": reference, "tasks": claims}
+
+
+def _pooled_over(row: dict, seeds: list[int]) -> tuple[int, int]:
+    """A summary row's successes and episodes over these of its training seeds."""
+    at = [row["train_seeds"].index(s) for s in seeds]
+    return (sum(row["per_seed_success"][i] for i in at),
+            sum(row["per_seed_episodes"][i] for i in at))
+
+
+def claims_markdown(claims: dict) -> str:
+    """The :func:`ablation_claims` result as a table, one row per switch."""
+    ref = claims["reference"]
+    lines = [f"| method | against {ref}, same seeds (95%) | seeds | paper | claim |",
+             "|---|---|---|---|---|"]
+    for row in claims["tasks"].values():
+        for m, c in row.items():
+            lo, hi = c["ci95"]
+            (k_a, n_a), (k_b, n_b) = c["success"], c["reference_success"]
+            paper = "-" if c["paper_difference"] is None else f"{100 * c['paper_difference']:+.0f}"
+            lines.append(f"| {m} | {100 * c['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] "
+                         f"({k_a}/{n_a} against {k_b}/{n_b}) | "
+                         f"{', '.join(str(s) for s in c['seeds'])} | {paper} | {c['verdict']} |")
     return "\n".join(lines) + "\n"
 
 
