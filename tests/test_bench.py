@@ -449,3 +449,28 @@ def test_ablation_claim_is_inconclusive_when_the_interval_holds_zero_and_the_pap
     lo, hi = finetune["ci95"]
     assert lo < -0.48 < 0 < hi
     assert finetune["verdict"] == "inconclusive"
+
+
+def test_data_scaling_claims_weigh_the_change_from_fewest_to_most_demos(tmp_path):
+    """CAMP rising beyond its interval reads ``rises``; DP's change is judged on the seeds both
+    of its points ran (its seed 1 at 320 demos has no 80-demo partner) and here holds 0."""
+    from camp.evaluation.bench import summarize_scaling
+
+    evals = {("camp", 80, 0): 2, ("camp", 160, 0): 12, ("camp", 320, 0): 23,
+             ("dp", 80, 0): 8, ("dp", 320, 0): 15, ("dp", 320, 1): 50}
+    for (method, n, seed), k in evals.items():
+        _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__{method}__{n}__s{seed}.json",
+                   k, 50, {})
+    summary = summarize_scaling(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp", "dp"], [0, 1],
+                                [80, 160, 320])
+    claims = summary["claims"]["MemoryT/MultiGoals-v0"]
+    camp = claims["camp"]
+    assert (camp["from_demos"], camp["to_demos"], camp["seeds"]) == (80, 320, [0])
+    assert camp["ci95"] == pytest.approx(list(difference_interval(23, 50, 2, 50)))
+    assert camp["decided"] == "rises"
+    dp = claims["dp"]
+    assert dp["seeds"] == [0] and dp["success"] == [[8, 50], [15, 50]]
+    assert dp["decided"] == "holds 0"
+    table = (tmp_path / "summary.md").read_text()
+    assert "| MemoryT/MultiGoals-v0 | camp | 80 -> 320 | +42 [" in table and "| rises |" in table
+    assert "(2/50 -> 23/50) | 0 | rises |" in table

@@ -718,20 +718,67 @@ def summarize_scaling(out: Path, tasks: list[str], methods: list[str], seeds: li
                 scaling.setdefault(task, {}).setdefault(m, []).append(
                     {"n_demos": n, **{k: r[k] for k in ("success_rate", "ci95", "per_seed",
                                                          "train_seeds", "failures",
-                                                         "n_episodes", "progress")}})
+                                                         "n_episodes", "progress",
+                                                         "per_seed_success",
+                                                         "per_seed_episodes")}})
     summary = {"scaling": scaling, "demo_counts": counts,
                "paper": {"camp": {str(k): v for k, v in PAPER_SCALING["camp"].items()},
                          "dp_range": list(PAPER_DP_SCALING_RANGE)}}
+    summary["claims"] = scaling_claims(scaling)
     if cfg is not None:
         summary["command"] = f"camp-cli bench {' '.join(command_args(cfg))}"
         summary["overrides"] = dict(cfg.overrides)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "summary.md").write_text(scaling_table(summary, methods))
+    (out / "summary.md").write_text(scaling_table(summary, methods)
+                                    + scaling_claims_markdown(summary["claims"]))
     try:
         plot_scaling(summary, methods, out / "data_scaling.png")
     except Exception as e:  # a plot must never lose the numbers
         _log(f"plot failed: {e}")
     return summary
+
+
+def scaling_claims(scaling: dict[str, dict[str, list]]) -> dict:
+    """The paper's data-scaling claims, tested per task and method: the change of success from
+    the fewest demonstrations to the most, on the training seeds both points ran, with its 95%
+    interval and whether it ``rises``, ``falls`` or ``holds 0``. The paper: CAMP rises (42 ->
+    94 from 80 to 320 demos) while DP stays within 26-56%, so CAMP's verdict should be
+    ``rises`` and DP's should not be."""
+    claims: dict[str, dict] = {}
+    for task, per_method in scaling.items():
+        for m, points in per_method.items():
+            pts = sorted(points, key=lambda p: p["n_demos"])
+            if len(pts) < 2 or "per_seed_success" not in pts[0]:
+                continue
+            few, most = pts[0], pts[-1]
+            seeds = [s for s in few["train_seeds"] if s in most["train_seeds"]]
+            if not seeds:
+                continue
+            (k_a, n_a), (k_b, n_b) = _pooled_over(most, seeds), _pooled_over(few, seeds)
+            lo, hi = difference_interval(k_a, n_a, k_b, n_b)
+            claims.setdefault(task, {})[m] = {
+                "from_demos": few["n_demos"], "to_demos": most["n_demos"], "seeds": seeds,
+                "success": [[k_b, n_b], [k_a, n_a]], "difference": k_a / n_a - k_b / n_b,
+                "ci95": [lo, hi], "decided": "rises" if lo > 0 else "falls" if hi < 0 else "holds 0"}
+    return claims
+
+
+def scaling_claims_markdown(claims: dict) -> str:
+    """The :func:`scaling_claims` result as a table under the data-scaling table."""
+    lines = ["| task | method | demos | change on the same seeds (95%) | seeds | verdict |",
+             "|---|---|---|---|---|---|"]
+    for task, row in claims.items():
+        for m, c in row.items():
+            lo, hi = c["ci95"]
+            (k_b, n_b), (k_a, n_a) = c["success"]
+            lines.append(f"| {task} | {m} | {c['from_demos']} -> {c['to_demos']} | "
+                         f"{100 * c['difference']:+.0f} [{100 * lo:+.0f}, {100 * hi:+.0f}] "
+                         f"({k_b}/{n_b} -> {k_a}/{n_a}) | {', '.join(str(s) for s in c['seeds'])} "
+                         f"| {c['decided']} |")
+    if len(lines) == 2:
+        return ""
+    return ("\n" + "\n".join(lines) + "\n\n(the paper: CAMP rises, 42 -> 94 from 80 to 320 demos; DP "
+            "stays within 26-56%)\n")
 
 
 def scaling_table(summary: dict, methods: list[str]) -> str:
