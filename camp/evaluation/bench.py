@@ -509,11 +509,12 @@ def summarize(out: Path, tasks: list[str], methods: list[str], seeds: list[int],
         summary["command"] = f"camp-cli bench {args}"
     if "camp" in methods and "dp" in methods:
         summary["comparison"] = compare_methods(summary, "camp", "dp")
+    ablations = cfg is not None and cfg.suite == "ablations"
+    if ablations:
+        summary["claims"] = ablation_claims(summary, methods)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     table = markdown_table(summary, methods)
-    if cfg is not None and cfg.suite == "ablations":
-        summary["claims"] = ablation_claims(summary, methods)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if ablations:
         table = (ablation_table(summary, methods) + "\n" + claims_markdown(summary["claims"])
                  + "\n" + table)
     if summary.get("comparison", {}).get("tasks"):
