@@ -647,7 +647,7 @@ def ablation_claims(summary: dict, methods: list[str], reference: str = "camp") 
             continue
         for m in methods:
             r = row.get(m)
-            if m == reference or r is None or "per_seed_success" not in r:
+            if m == reference or r is None:
                 continue
             seeds = [s for s in r["train_seeds"] if s in ref["train_seeds"]]
             if not seeds:
@@ -749,7 +749,7 @@ def scaling_claims(scaling: dict[str, dict[str, list]]) -> dict:
     for task, per_method in scaling.items():
         for m, points in per_method.items():
             pts = sorted(points, key=lambda p: p["n_demos"])
-            if len(pts) < 2 or "per_seed_success" not in pts[0]:
+            if len(pts) < 2:
                 continue
             few, most = pts[0], pts[-1]
             seeds = [s for s in few["train_seeds"] if s in most["train_seeds"]]
