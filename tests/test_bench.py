@@ -474,3 +474,37 @@ def test_data_scaling_claims_weigh_the_change_from_fewest_to_most_demos(tmp_path
     table = (tmp_path / "summary.md").read_text()
     assert "| MemoryT/MultiGoals-v0 | camp | 80 -> 320 | +42 [" in table and "| rises |" in table
     assert "(2/50 -> 23/50) | 0 | rises |" in table
+
+
+def test_data_scaling_contrast_weighs_camps_rise_against_dps_on_seeds_all_points_ran(tmp_path):
+    """CAMP's change minus DP's is taken over the seeds all four end points share (seed 1 lacks
+    DP at 80 demos, so only seed 0 counts), with the interval built from the two rises'."""
+    from camp.evaluation.bench import summarize_scaling
+    from camp.evaluation.rollouts import contrast_interval
+
+    evals = {("camp", 80, 0): 2, ("camp", 320, 0): 40, ("camp", 80, 1): 5, ("camp", 320, 1): 45,
+             ("dp", 80, 0): 10, ("dp", 320, 0): 15, ("dp", 320, 1): 15}
+    for (method, n, seed), k in evals.items():
+        _fake_eval(tmp_path / "evals" / f"MemoryT_MultiGoals-v0__{method}__{n}__s{seed}.json",
+                   k, 50, {})
+    summary = summarize_scaling(tmp_path, ["MemoryT/MultiGoals-v0"], ["camp", "dp"], [0, 1],
+                                [80, 320])
+    c = summary["contrast"]["MemoryT/MultiGoals-v0"]
+    assert c["seeds"] == [0]
+    assert c["rises"]["camp"]["success"] == [[2, 50], [40, 50]]
+    assert c["difference"] == pytest.approx(38 / 50 - 5 / 50)
+    expected = contrast_interval(38 / 50, difference_interval(40, 50, 2, 50),
+                                 5 / 50, difference_interval(15, 50, 10, 50))
+    assert c["ci95"] == pytest.approx(list(expected))
+    assert 0 < c["ci95"][0] < c["difference"] < c["ci95"][1]
+    assert c["decided"] == "camp rises more"
+    assert "camp's change minus dp's = +76 - (+10) = **+66 [" in (tmp_path / "summary.md").read_text()
+
+
+def test_contrast_interval_holds_zero_for_equal_rises_and_widens_with_their_errors():
+    from camp.evaluation.rollouts import contrast_interval
+
+    lo, hi = contrast_interval(0.3, (0.1, 0.5), 0.3, (0.1, 0.5))
+    assert lo == pytest.approx(-0.2 * 2 ** 0.5) and hi == pytest.approx(0.2 * 2 ** 0.5)
+    narrow = contrast_interval(0.3, (0.25, 0.35), 0.0, (-0.05, 0.05))
+    assert narrow[0] > 0.2 and narrow[1] < 0.4

@@ -8,8 +8,9 @@
 """
 
 from camp.evaluation.rollouts import (EVAL_SEED_OFFSET, EpisodeResult, EvalResult,
-                                      difference_interval, evaluate_policy, rollout,
+                                      contrast_interval, difference_interval, evaluate_policy, rollout,
                                       wilson_interval)
 
-__all__ = ["EVAL_SEED_OFFSET", "EpisodeResult", "EvalResult", "difference_interval",
+__all__ = ["EVAL_SEED_OFFSET", "EpisodeResult", "EvalResult", "contrast_interval",
+           "difference_interval",
            "evaluate_policy", "rollout", "wilson_interval"]

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from camp.data import json_path_for, load_dataset
-from camp.evaluation.rollouts import difference_interval, wilson_interval
+from camp.evaluation.rollouts import contrast_interval, difference_interval, wilson_interval
 from camp.policies import check_methods, make_policy, method_params
 
 SUITES: dict[str, list[str]] = {
@@ -726,12 +726,14 @@ def summarize_scaling(out: Path, tasks: list[str], methods: list[str], seeds: li
                "paper": {"camp": {str(k): v for k, v in PAPER_SCALING["camp"].items()},
                          "dp_range": list(PAPER_DP_SCALING_RANGE)}}
     summary["claims"] = scaling_claims(scaling)
+    summary["contrast"] = scaling_contrast(scaling)
     if cfg is not None:
         summary["command"] = f"camp-cli bench {' '.join(command_args(cfg))}"
         summary["overrides"] = dict(cfg.overrides)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     (out / "summary.md").write_text(scaling_table(summary, methods)
-                                    + scaling_claims_markdown(summary["claims"]))
+                                    + scaling_claims_markdown(summary["claims"])
+                                    + scaling_contrast_markdown(summary["contrast"]))
     try:
         plot_scaling(summary, methods, out / "data_scaling.png")
     except Exception as e:  # a plot must never lose the numbers
@@ -762,6 +764,61 @@ def scaling_claims(scaling: dict[str, dict[str, list]]) -> dict:
                 "success": [[k_b, n_b], [k_a, n_a]], "difference": k_a / n_a - k_b / n_b,
                 "ci95": [lo, hi], "decided": "rises" if lo > 0 else "falls" if hi < 0 else "holds 0"}
     return claims
+
+
+def scaling_contrast(scaling: dict[str, dict[str, list]], a: str = "camp",
+                     b: str = "dp") -> dict:
+    """The paper's comparison of the two curves, tested per task: ``a``'s change from the fewest
+    to the most demonstrations minus ``b``'s, on the training seeds all four points ran (so the
+    same evaluation seeds stand behind each rate), with its 95% interval
+    (:func:`contrast_interval`) and which of the two ``rises more`` (or ``holds 0``). The
+    paper's CAMP gains 52 points from 80 to 320 demos where its DP stays within 26-56%."""
+    contrast: dict[str, dict] = {}
+    for task, per_method in scaling.items():
+        if a not in per_method or b not in per_method:
+            continue
+        ends = {}
+        for m in (a, b):
+            pts = sorted(per_method[m], key=lambda p: p["n_demos"])
+            ends[m] = (pts[0], pts[-1])
+        (few_a, most_a), (few_b, most_b) = ends[a], ends[b]
+        if (few_a["n_demos"], most_a["n_demos"]) != (few_b["n_demos"], most_b["n_demos"]) \
+                or few_a["n_demos"] == most_a["n_demos"]:
+            continue
+        seeds = [s for s in few_a["train_seeds"]
+                 if all(s in p["train_seeds"] for p in (most_a, few_b, most_b))]
+        if not seeds:
+            continue
+        rises = {}
+        for m, (few, most) in ends.items():
+            (k_m, n_m), (k_f, n_f) = _pooled_over(most, seeds), _pooled_over(few, seeds)
+            rises[m] = {"success": [[k_f, n_f], [k_m, n_m]], "difference": k_m / n_m - k_f / n_f,
+                        "ci95": list(difference_interval(k_m, n_m, k_f, n_f))}
+        lo, hi = contrast_interval(rises[a]["difference"], tuple(rises[a]["ci95"]),
+                                   rises[b]["difference"], tuple(rises[b]["ci95"]))
+        contrast[task] = {
+            "methods": [a, b], "from_demos": few_a["n_demos"], "to_demos": most_a["n_demos"],
+            "seeds": seeds, "rises": rises,
+            "difference": rises[a]["difference"] - rises[b]["difference"], "ci95": [lo, hi],
+            "decided": f"{a} rises more" if lo > 0 else f"{b} rises more" if hi < 0 else "holds 0"}
+    return contrast
+
+
+def scaling_contrast_markdown(contrast: dict) -> str:
+    """The :func:`scaling_contrast` result, one line per task."""
+    lines = []
+    for task, c in contrast.items():
+        a, b = c["methods"]
+        lo, hi = c["ci95"]
+        ra, rb = c["rises"][a]["difference"], c["rises"][b]["difference"]
+        lines.append(f"- {task}, {c['from_demos']} -> {c['to_demos']} demos, seeds "
+                     f"{', '.join(str(s) for s in c['seeds'])}: {a}'s change minus {b}'s = "
+                     f"{100 * ra:+.0f} - ({100 * rb:+.0f}) = **{100 * c['difference']:+.0f} "
+                     f"[{100 * lo:+.0f}, {100 * hi:+.0f}]**: {c['decided']}")
+    if not lines:
+        return ""
+    return "\nThe two curves against each other (the paper: CAMP gains 52 points, DP stays " \
+           "flat):\n\n" + "\n".join(lines) + "\n"
 
 
 def scaling_claims_markdown(claims: dict) -> str:

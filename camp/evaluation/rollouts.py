@@ -64,6 +64,18 @@ def difference_interval(successes_a: int, n_a: int, successes_b: int, n_b: int,
             min(1.0, d + math.sqrt((hi_a - p_a) ** 2 + (p_b - lo_b) ** 2)))
 
 
+def contrast_interval(d_a: float, ci_a: tuple[float, float], d_b: float,
+                      ci_b: tuple[float, float]) -> tuple[float, float]:
+    """95% interval of a difference of two differences, ``d_a - d_b`` (for example CAMP's rise
+    with more demos minus DP's), from each difference's own interval (Zou and Donner's MOVER:
+    the distances from each estimate to its bounds combine as independent errors). Sound where
+    :func:`difference_interval` is, which a normal approximation of four rates is not near 0%."""
+    (lo_a, hi_a), (lo_b, hi_b) = ci_a, ci_b
+    d = d_a - d_b
+    return (max(-2.0, d - math.sqrt((d_a - lo_a) ** 2 + (hi_b - d_b) ** 2)),
+            min(2.0, d + math.sqrt((hi_a - d_a) ** 2 + (d_b - lo_b) ** 2)))
+
+
 @dataclass
 class EpisodeResult:
     """One evaluation episode. ``progress`` holds how far it got, where the task measures it
