@@ -24,8 +24,10 @@ import click
 @click.option("--rollouts", type=click.IntRange(min=0), default=0, show_default=True,
               help="Also score the h_t probe on this many of the policy's own episodes.")
 @click.option("--out", type=click.Path(dir_okay=False), default=None, help="Write a JSON report.")
+@click.option("--plot", type=click.Path(dir_okay=False), default=None,
+              help="Write a PNG: each feature set's accuracy over the episode, the codebook's use.")
 def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
-          episodes: int | None, rollouts: int, out: str | None) -> None:
+          episodes: int | None, rollouts: int, out: str | None, plot: str | None) -> None:
     """Linear probes of the hidden task state from the memory, codebook use and L_rec."""
     from camp.base import load, trained_obs_mode
     from camp.data import load_dataset
@@ -49,6 +51,32 @@ def probe(policy_dir: str, demos: str, task_id: str | None, hidden: str | None,
     if out:
         write_json(report.to_dict(), out)
         click.echo(f"wrote {out}")
+    if plot:
+        from camp.evaluation.probe_figures import plot_probe
+
+        click.echo(f"wrote {plot_probe(report.to_dict(), plot)}")
+
+
+@click.command("probe-compare")
+@click.argument("reports", nargs=-1, required=True, metavar="LABEL=REPORT.json...")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="The PNG to write.")
+def probe_compare(reports: tuple[str, ...], out: str) -> None:
+    """Draw several camp-cli probe reports side by side (a label given twice pools its seeds):
+    the probes' accuracy, L_rec after the warm-up and after training, the codebook's use."""
+    from camp.evaluation.probe_figures import load_reports, plot_probe_comparison
+
+    pairs = []
+    for item in reports:
+        label, sep, file = item.partition("=")
+        if not sep or not label or not file:
+            raise click.BadParameter(f"{item!r}: give each report as LABEL=REPORT.json, e.g. "
+                                     f"camp=probe_camp.json", param_hint="REPORTS")
+        pairs.append((label, file))
+    try:
+        grouped = load_reports(pairs)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="REPORTS") from e
+    click.echo(f"wrote {plot_probe_comparison(grouped, out)}")
 
 
 @click.command()

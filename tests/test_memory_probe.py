@@ -107,16 +107,30 @@ def test_a_probe_finds_what_a_feature_holds_and_not_what_it_lacks():
     flags = rng.integers(0, 2, size=(400, 2)).astype(float)
     train = np.arange(400) % 2 == 0
     mixed = np.concatenate([flags @ rng.normal(size=(2, 6)), rng.normal(size=(400, 4))], 1)
-    per, all_right, _ = mp._score(mp.linear_probe(mixed, flags, train), flags[~train], "flags",
-                                  None)
+    per, all_right, _, _ = mp._score(mp.linear_probe(mixed, flags, train), flags[~train],
+                                     "flags", None)
     assert min(per) == 1.0 and all_right == 1.0
     noise = rng.normal(size=(400, 10))
-    per, _, _ = mp._score(mp.linear_probe(noise, flags, train), flags[~train], "flags", None)
+    per, _, _, _ = mp._score(mp.linear_probe(noise, flags, train), flags[~train], "flags", None)
     assert max(per) < 0.65  # chance is 0.5
     values = rng.normal(size=(400, 1))
-    r2, _, _ = mp._score(mp.linear_probe(np.c_[values, noise], values, train), values[~train],
-                         "values", None)
+    r2, _, _, _ = mp._score(mp.linear_probe(np.c_[values, noise], values, train),
+                            values[~train], "values", None)
     assert r2[0] > 0.999
+
+
+def test_accuracy_over_the_episode_is_scored_in_equal_parts_of_each_episode():
+    # two episodes of 20 and 10 steps: each splits into 10 parts of 2 and of 1 steps
+    episode = np.array([0] * 20 + [1] * 10)
+    part = mp.episode_part(episode)
+    assert part[:20].tolist() == [k // 2 for k in range(20)]
+    assert part[20:].tolist() == list(range(10))
+    truth = np.zeros((30, 2))
+    pred = truth.copy()
+    pred[part >= 5, 0] = 1.0  # every flag right in the first half of each episode, none after
+    _, all_right, _, over = mp._score(pred, truth, "flags", None, part)
+    assert over == [1.0] * 5 + [0.0] * 5 and all_right == 0.5
+    assert mp._score(pred, truth, "values", None, part)[3] is None
 
 
 def test_probe_memory_reports_the_trained_memory(demos_and_model):
@@ -135,9 +149,13 @@ def test_probe_memory_reports_the_trained_memory(demos_and_model):
     for r in report.rows:
         assert r.kind == "flags" and len(r.per_dim) == 3
         assert all(0.0 <= v <= 1.0 for v in r.per_dim)
+        assert len(r.over_episode) == mp.EPISODE_PARTS
+        assert all(0.0 <= v <= 1.0 for v in r.over_episode)
     assert np.isfinite(report.rec_loss) and report.rec_loss > 0
     assert report.num_codes == est.config_["codebook_size"]
     assert 1.0 <= report.perplexity <= report.codes_used <= report.num_codes
+    assert len(report.code_counts) == report.num_codes and sum(report.code_counts) == n
+    assert sum(c > 0 for c in report.code_counts) == report.codes_used
     # L_rec as the training measured it on the same demos (its last value, and at the end of
     # the warm-up, read from the run's history)
     summary = est.history_["summary"]
@@ -210,6 +228,38 @@ def test_cli_probe_and_handover(demos_and_model, tmp_path):
     res = CliRunner().invoke(cli, ["probe", "--policy", str(model), "--demos", str(demos),
                                    "--task", "MemoryT/PushT-v0"])
     assert res.exit_code != 0 and "needs no memory" in res.output
+
+
+def test_cli_draws_a_probe_and_compares_reports(demos_and_model, tmp_path):
+    from PIL import Image
+
+    demos, model = demos_and_model
+    out, plot = tmp_path / "probe.json", tmp_path / "probe.png"
+    res = CliRunner().invoke(cli, ["probe", "--policy", str(model), "--demos", str(demos),
+                                   "--out", str(out), "--plot", str(plot)])
+    assert res.exit_code == 0, res.output
+    assert Image.open(plot).size[0] > 600
+    other = tmp_path / "other.json"
+    report = json.loads(out.read_text())
+    # a memory without VQ: no codebook, no warm-up record; it must still draw
+    report.update(code_counts=None, perplexity=None, codes_used=None, num_codes=None,
+                  rec_loss_before_finetune=None)
+    other.write_text(json.dumps(report))
+    fig = tmp_path / "compare.png"
+    res = CliRunner().invoke(cli, ["probe-compare", f"camp={out}", f"camp={out}",
+                                   f"novq={other}", "--out", str(fig)])
+    assert res.exit_code == 0, res.output
+    width, height = Image.open(fig).size
+    assert height > width > 600  # three panels, one above another
+    from camp.evaluation.probe_figures import load_reports
+    grouped = load_reports([("camp", out), ("camp", out), ("novq", other)])
+    assert [len(v) for v in grouped.values()] == [2, 1]
+    res = CliRunner().invoke(cli, ["probe-compare", str(out), "--out", str(fig)])
+    assert res.exit_code != 0 and "LABEL=REPORT.json" in res.output
+    (tmp_path / "eval.json").write_text(json.dumps({"success_rate": 0.5}))
+    res = CliRunner().invoke(cli, ["probe-compare", f"x={tmp_path / 'eval.json'}", "--out",
+                                   str(fig)])
+    assert res.exit_code != 0 and "not a probe report" in res.output
 
 
 # --- the Multi-Goals depth script ---------------------------------------------------------------

@@ -36,6 +36,8 @@ import torch
 #: steps after a hidden flag turns on that count as a "decision window" (the next sub-goal is
 #: chosen there, so that is when the memory has to be right)
 DECISION_STEPS = 40
+#: the probes' accuracy over an episode is reported in this many equal parts of its length
+EPISODE_PARTS = 10
 #: fresh demonstrations for the handover: far from training (seeds 0 up) and evaluation (10^6 up)
 HANDOVER_SEED = 200_000
 
@@ -207,6 +209,8 @@ class ProbeRow:
     per_dim: list[float]      # accuracy per flag, or R^2 per value
     all_right: float | None   # flags: share of steps with every flag right
     in_decision: float | None  # flags: the same within decision windows
+    #: flags: "all right" in each of EPISODE_PARTS equal parts of the episodes (first to last)
+    over_episode: list[float] | None = None
 
 
 @dataclass
@@ -225,6 +229,8 @@ class ProbeReport:
     num_codes: int | None
     rollout: dict[str, Any] | None = None
     notes: list[str] = field(default_factory=list)
+    #: steps quantized to each code (code order; VQ memories only)
+    code_counts: list[int] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -232,15 +238,28 @@ class ProbeReport:
         return asdict(self)
 
 
-def _score(pred: np.ndarray, truth: np.ndarray, kind: str, decision: np.ndarray | None
-           ) -> tuple[list[float], float | None, float | None]:
+def episode_part(episode: np.ndarray, parts: int = EPISODE_PARTS) -> np.ndarray:
+    """Which of ``parts`` equal parts of its episode each step lies in (0 first)."""
+    out = np.zeros(len(episode), int)
+    for i in np.unique(episode):
+        rows = np.flatnonzero(episode == i)
+        out[rows] = np.minimum(np.arange(len(rows)) * parts // len(rows), parts - 1)
+    return out
+
+
+def _score(pred: np.ndarray, truth: np.ndarray, kind: str, decision: np.ndarray | None,
+           part: np.ndarray | None = None
+           ) -> tuple[list[float], float | None, float | None, list[float] | None]:
     if kind == "flags":
         hit = (pred > 0.5) == (truth > 0.5)
         dec = float(hit[decision].all(1).mean()) if decision is not None and decision.any() else None
-        return [float(v) for v in hit.mean(0)], float(hit.all(1).mean()), dec
+        over = None if part is None else [
+            float(hit[part == k].all(1).mean()) if (part == k).any() else float("nan")
+            for k in range(EPISODE_PARTS)]
+        return [float(v) for v in hit.mean(0)], float(hit.all(1).mean()), dec, over
     var = truth.var(0)
     r2 = 1.0 - ((pred - truth) ** 2).mean(0) / np.where(var > 0, var, np.nan)
-    return [float(v) for v in r2], None, None
+    return [float(v) for v in r2], None, None, None
 
 
 def probe_memory(est: Any, episodes: Sequence[Any], targets: dict[str, np.ndarray],
@@ -265,20 +284,24 @@ def probe_memory(est: Any, episodes: Sequence[Any], targets: dict[str, np.ndarra
         kind = "flags" if _is_flags(y) else "values"
         truth = y[~train]
         decision = decision_windows(y, trace.episode)[~train] if kind == "flags" else None
+        part = episode_part(trace.episode)[~train]
         base[name] = [float(v) for v in (y.mean(0) if kind == "flags" else y.std(0))]
         for fname, X in feats.items():
-            per, allr, dec = _score(linear_probe(X, y, train), truth, kind, decision)
-            rows.append(ProbeRow(fname, name, kind, per, allr, dec))
+            rows.append(ProbeRow(fname, name, kind,
+                                 *_score(linear_probe(X, y, train), truth, kind, decision, part)))
         if trace.index is not None:
-            per, allr, dec = _score(code_lookup(trace.index, y, train), truth, kind, decision)
-            rows.append(ProbeRow("code index (lookup)", name, kind, per, allr, dec))
-    perp = used = None
+            rows.append(ProbeRow("code index (lookup)", name, kind,
+                                 *_score(code_lookup(trace.index, y, train), truth, kind,
+                                         decision, part)))
+    perp = used = counts = None
     if trace.index is not None and trace.num_codes:
         idx = torch.as_tensor(trace.index)
         perp = float(perplexity(idx, trace.num_codes))
         used = int(round(usage(idx, trace.num_codes) * trace.num_codes))
+        counts = np.bincount(trace.index, minlength=trace.num_codes).tolist()
     return ProbeReport(model_name, n, len(np.unique(trace.episode)), rows, base, trace.rec_loss,
-                       _rec_before_finetune(est), perp, used, trace.num_codes)
+                       _rec_before_finetune(est), perp, used, trace.num_codes,
+                       code_counts=counts)
 
 
 def _rec_before_finetune(est: Any) -> float | None:
@@ -320,7 +343,7 @@ def probe_rollouts(est: Any, report: ProbeReport, trace: MemoryTrace,
     out = {"episodes": rollouts, "steps": len(X), "targets": {}}
     for name, y in targets.items():
         kind = "flags" if _is_flags(y) else "values"
-        per, allr, _ = _score(fit_predict(trace.h, y, X), live[name], kind, None)
+        per, allr, _, _ = _score(fit_predict(trace.h, y, X), live[name], kind, None)
         out["targets"][name] = {"kind": kind, "per_dim": per, "all_right": allr}
     report.rollout = out
 
