@@ -368,7 +368,8 @@ def test_verbose_shows_training_progress_and_quiet_shows_none(data, capfd, verbo
         assert "train head" in err and "pretrain memory" in err, err[-500:]
         after = est.history_["summary"]["rec_loss_after_training"]
         assert "[camp] reconstruction loss before finetuning: " in out
-        assert out.strip().endswith(f"after: {after:.4f}"), out
+        mean = est.history_["summary"]["rec_loss_mean_past"]
+        assert out.strip().endswith(f"after: {after:.4f} (predicting the mean past: {mean:.4f})"), out
     else:
         assert out == "" and err == ""
 
@@ -420,6 +421,23 @@ def test_no_pretraining_steps_no_pretraining(data):
         assert sum(r["stage"] == "pretrain" and "pretrain/loss_rec" in r for r in rows) == n
         summary = next(r for r in rows if r["stage"] == "summary")
         assert ("summary/pretrain_final_loss_rec" in summary) == (n > 0)
+
+
+def test_a_memory_that_learned_nothing_is_flagged_and_one_that_learned_is_not(data):
+    """One pretraining step leaves L_rec at the mean past's: the fit warns and names the fix;
+    200 steps learn the cue task's past (far below the mean's) and stay quiet."""
+    import warnings
+
+    short = {**FAST, "warmup_steps": 5, "finetune_steps": 0}
+    with pytest.warns(RuntimeWarning, match="not learned to reconstruct.*pretrain_steps=2"):
+        est = CAMP(seed=0, **{**short, "pretrain_steps": 1}).fit(data)
+    summary = est.history_["summary"]
+    assert summary["pretrain_final_loss_rec"] >= 0.9 * summary["rec_loss_mean_past"] > 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        est = CAMP(seed=0, **{**short, "pretrain_steps": 200}).fit(data)
+    summary = est.history_["summary"]
+    assert summary["pretrain_final_loss_rec"] < 0.5 * summary["rec_loss_mean_past"]
 
 
 def test_freeze_keeps_the_pretrained_lstm_and_staged_changes_it(data):

@@ -122,9 +122,11 @@ class CAMP(MemoryParams, DiffusionEstimator):
         if "rec_loss_after_training" not in summary:
             return
         before = summary.get("rec_loss_before_finetune", summary.get("pretrain_final_loss_rec"))
+        mean = summary.get("rec_loss_mean_past")
         print(f"[camp] reconstruction loss before finetuning: "
               f"{before if before is None else round(before, 4)}, after: "
-              f"{summary['rec_loss_after_training']:.4f}")
+              f"{summary['rec_loss_after_training']:.4f}"
+              + ("" if mean is None else f" (predicting the mean past: {mean:.4f})"))
 
     # --- inference: the memory's step -----------------------------------------------------------
     def initial_state(self, n: int = 1) -> dict[str, np.ndarray]:

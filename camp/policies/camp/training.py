@@ -26,6 +26,7 @@ simply has no gradients while frozen.
 
 from __future__ import annotations
 
+import warnings
 from typing import Any, Sequence
 
 import torch
@@ -35,6 +36,10 @@ from camp.nn.vq import perplexity, usage
 from camp.policies.dp.training import HeadBatch, HeadTrainer
 from camp.progress import progress_bar
 from camp.training import RunningMean, adamw, cosine_schedule
+
+#: a memory pretraining that ends at this share of the mean past's ``L_rec`` or above has learned
+#: nothing (a working one ends far below: Multi-Goals 5 against 63, Find-Track-v1 72 against 114)
+MEMORY_LEARNED_NOTHING = 0.9
 
 
 class MemoryTrainer(HeadTrainer):
@@ -83,6 +88,28 @@ class MemoryTrainer(HeadTrainer):
             out[idx[mask]] = h[mask]
         self.net.train(was)
         return out
+
+    @torch.no_grad()
+    def mean_past_rec_loss(self) -> float:
+        """``L_rec`` of a memory that predicts the dataset's mean past at every step, whatever
+        happened: the level a pretraining that learned nothing ends at."""
+        targets = self.data.targets
+        mean = targets.mean(0, keepdim=True).expand_as(targets)
+        return float(reconstruction_loss(mean, targets, self.net.memory.basis.weights))
+
+    def _warn_if_memory_learned_nothing(self) -> None:
+        """A memory whose pretraining ends near the mean past's ``L_rec`` holds nothing of the
+        robot's own history, and CAMP then trains a memoryless policy (seen on Find-Track-v1's
+        600-step episodes: one seed left the plateau after 1100 of 3000 steps, another never)."""
+        final, mean = self.summary["pretrain_final_loss_rec"], self.summary["rec_loss_mean_past"]
+        if final >= MEMORY_LEARNED_NOTHING * mean:
+            msg = (f"memory pretraining ended at L_rec {final:.3g}, within "
+                   f"{100 * (1 - MEMORY_LEARNED_NOTHING):.0f}% of what predicting the mean past "
+                   f"gets ({mean:.3g}): the memory has not learned to reconstruct the robot's "
+                   f"past, so this CAMP is memoryless in effect; train the memory longer (for "
+                   f"example --set pretrain_steps={2 * int(self.cfg['pretrain_steps'])}) or try "
+                   f"another seed")
+            warnings.warn(msg, RuntimeWarning, stacklevel=2)
 
     @torch.no_grad()
     def dataset_rec_loss(self, chunk: int = 32) -> float:
@@ -147,8 +174,10 @@ class MemoryTrainer(HeadTrainer):
             self._log_if_due("pretrain", step, steps, mean, sched, bar, ("rec", "pretrain/loss_rec"))
             self._save_if_due("pretrain", step + 1, opt, sched, mean)
         self.summary["pretrain_final_loss_rec"] = self.dataset_rec_loss()
+        self.summary["rec_loss_mean_past"] = self.mean_past_rec_loss()
         self.logger.log("pretrain", steps, {"pretrain/dataset_loss_rec":
                                             self.summary["pretrain_final_loss_rec"]})
+        self._warn_if_memory_learned_nothing()
         self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True)
 
     # --- the memory in head training ----------------------------------------------------------
