@@ -12,6 +12,7 @@ from cli.collect import collect
 from cli.curve import curve
 from cli.eval import eval_cmd
 from cli.export import export
+from cli.fit_gap import fit_gap
 from cli.probe import handover, probe, probe_compare
 from cli.replay import replay
 from cli.train import train
@@ -68,6 +69,7 @@ cli.add_command(eval_cmd)
 cli.add_command(export)
 cli.add_command(handover)
 cli.add_command(probe)
+cli.add_command(fit_gap)
 cli.add_command(probe_compare)
 cli.add_command(bench)
 cli.add_command(replay)
