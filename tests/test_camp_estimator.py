@@ -564,3 +564,34 @@ def test_sampling_noise_is_the_policys_own(fitted, tmp_path):
         torch.manual_seed(global_seed)
         draws.append(loaded.predict({"state": obs}, deterministic=False)[0])
     np.testing.assert_array_equal(draws[0], draws[1])
+
+
+def _head_codes(monkeypatch, est, data):
+    """Fit ``est`` and return the memory codes its head training steps were conditioned on."""
+    from camp.policies.camp.training import MemoryTrainer
+
+    codes, real = [], MemoryTrainer._batch
+
+    def recording(self, step, frozen_steps):
+        batch = real(self, step, frozen_steps)
+        codes.append(batch.context.detach().clone())
+        return batch
+
+    monkeypatch.setattr(MemoryTrainer, "_batch", recording)
+    est.fit(data)
+    return torch.cat(codes)
+
+
+def test_code_dropout_zeroes_that_share_of_the_head_codes(data, monkeypatch, fitted):
+    """``code_dropout=p`` trains the head on a zero code for about a share ``p`` of its samples;
+    0 (the default) zeroes none and trains the very same weights as before the switch existed."""
+    dropped = _head_codes(monkeypatch, CAMP(seed=0, code_dropout=0.5, **FAST), data)
+    share = float((dropped.abs().sum(1) == 0).float().mean())
+    assert 0.35 < share < 0.65, share
+    plain = CAMP(seed=0, code_dropout=0.0, **FAST)
+    kept = _head_codes(monkeypatch, plain, data)
+    assert bool((kept.abs().sum(1) > 0).all())
+    for name, value in fitted.model_.state_dict().items():
+        torch.testing.assert_close(plain.model_.state_dict()[name], value, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="code_dropout"):
+        CAMP(code_dropout=1.0, **FAST).fit(data)

@@ -59,6 +59,13 @@ class CAMP(MemoryParams, DiffusionEstimator):
     code_norm
         LayerNorm at the end of ``g_xi``, so that the memory code reaches the head at the scale
         of the observation features (beyond the paper).
+    code_dropout
+        Probability that a head training sample gets a zero memory code in place of its own
+        (beyond the paper; 0 = never). Why: a code that, with the observation, tells the
+        training demonstrations apart lets the head fit them by heart (lower training loss,
+        higher held-out loss than Diffusion Policy's); dropping it makes the head act from the
+        observation too, as classifier-free guidance does with its condition. Inference always
+        uses the code.
     memory_image_keys
         Cameras the memory sees; None = every camera that is not a wrist view.
     schedule

@@ -11,6 +11,9 @@ looked up (and so are the observation features when the encoder is frozen and th
 random crop). While the memory trains, each step runs the LSTM over ``memory_batch_size`` whole
 episodes and draws the ``batch_size`` samples from their steps, so that the action loss reaches
 the memory through time.
+With ``code_dropout`` > 0 each head sample's code is zeroed with that probability (beyond the
+paper: the head must act from the observation too, rather than fit the training demonstrations
+through their codes).
 
 Schedules (``cfg["schedule"]``), head steps ``W = warmup_steps``, ``F = finetune_steps``:
 
@@ -238,6 +241,10 @@ class MemoryTrainer(HeadTrainer):
             rows, cols = valid[pick, 0], valid[pick, 1]
             pos, h = sidx[rows, cols], hs[rows, cols]
         code, vq_loss, idx = net.memory_code(h)
+        p_drop = float(self.cfg["code_dropout"])
+        if p_drop > 0.0:  # never draws when off, so runs without it keep their random stream
+            keep = torch.rand(code.shape[0], generator=self.gen) >= p_drop
+            code = code * keep.to(code)[:, None]
         return HeadBatch(pos, frozen, code, vq_loss, aux={"codes": idx})
 
     def _record(self, batch: HeadBatch) -> dict[str, float]:
