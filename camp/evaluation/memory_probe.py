@@ -117,6 +117,9 @@ class MemoryTrace:
     episode: np.ndarray      # (S,) episode number
     rec_loss: float          # mean L_rec over the steps
     num_codes: int | None
+    #: how precisely the readout recalls the past, in action units (px on Memory-T):
+    #: :func:`recall_errors`
+    recall: dict[str, float] | None = None
 
 
 @torch.no_grad()
@@ -138,6 +141,8 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
     hs, ms, idxs, obs, which = [], [], [], [], []
     rec_sum, rec_n = 0.0, 0
     mem = net.memory
+    scale = torch.as_tensor(est.normalizer_.affine("action")[0])[net.target_dims]
+    sq = {"model": [], "basis": [], "early": []}
     for i in range(data.n_episodes):
         s, n = int(data.starts[i]), int(data.lengths[i])
         pos = torch.arange(s, s + n)
@@ -148,6 +153,9 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
         rec = reconstruction_loss(mem.coefficients(h), data.targets[pos], mem.basis.weights)
         rec_sum += float(rec) * n
         rec_n += n
+        for key, err in recall_errors(mem, h, data.actions[pos][:, net.target_dims],
+                                      scale).items():
+            sq[key].append(err)
         hs.append(h.numpy())
         ms.append(m.numpy())
         if idx is not None:
@@ -159,7 +167,40 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
     return MemoryTrace(np.concatenate(hs), np.concatenate(ms),
                        np.concatenate(idxs) if idxs else None, np.concatenate(obs),
                        np.concatenate(which), rec_sum / max(rec_n, 1),
-                       None if vq is None else int(vq.num_codes))
+                       None if vq is None else int(vq.num_codes),
+                       {k: float(torch.cat(v).mean().sqrt()) if sum(map(len, v)) else float("nan")
+                        for k, v in sq.items()})
+
+
+#: the "early" recall: the first this many actions of an episode, recalled from a third of it on
+EARLY_ACTIONS = 40
+
+
+def recall_errors(mem: Any, h: torch.Tensor, actions: torch.Tensor, scale: torch.Tensor
+                  ) -> dict[str, torch.Tensor]:
+    """Squared position errors of the recalled past of one episode, in action units.
+
+    ``h`` ``(T, d_h)`` the memory's states, ``actions`` ``(T, d_a')`` the normalized actions of
+    the reconstructed dims, ``scale`` their normalizer scales. Over every slot of every step's
+    window that holds a real action (not the edge padding): ``"model"`` the readout's recall,
+    ``"basis"`` what the exact coefficients give (the floor that truncating to ``K`` basis
+    vectors leaves), ``"early"`` the readout's recall of the episode's first
+    :data:`EARLY_ACTIONS` actions from the steps past a third of the episode (what Swap's
+    memory has to hold about where the blocks started). Each entry: the squared Euclidean error
+    per slot, flat.
+    """
+    from camp.nn.memory import past_windows
+
+    basis, length = mem.basis, mem.basis.window
+    windows = past_windows(actions, length)
+    t = torch.arange(len(actions))[:, None]
+    age = t - 1 - torch.arange(length)[None, :]  # index of the action in each slot
+    real = age >= 0
+    units = lambda x: ((x - windows) / scale).pow(2).sum(-1)  # noqa: E731
+    model = units(basis.reconstruct(mem.coefficients(h)))
+    floor = units(basis.reconstruct(basis.coefficients(windows)))
+    early = real & (age < EARLY_ACTIONS) & (t >= len(actions) // 3)
+    return {"model": model[real], "basis": floor[real], "early": model[early]}
 
 
 # --- probes -------------------------------------------------------------------------------------
@@ -231,6 +272,9 @@ class ProbeReport:
     notes: list[str] = field(default_factory=list)
     #: steps quantized to each code (code order; VQ memories only)
     code_counts: list[int] | None = None
+    #: rms error of the recalled past in action units (px on Memory-T): the readout's, the
+    #: basis truncation's floor, the readout's of the first actions (:func:`recall_errors`)
+    recall: dict[str, float] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         from dataclasses import asdict
@@ -301,7 +345,7 @@ def probe_memory(est: Any, episodes: Sequence[Any], targets: dict[str, np.ndarra
         counts = np.bincount(trace.index, minlength=trace.num_codes).tolist()
     return ProbeReport(model_name, n, len(np.unique(trace.episode)), rows, base, trace.rec_loss,
                        _rec_before_finetune(est), perp, used, trace.num_codes,
-                       code_counts=counts)
+                       code_counts=counts, recall=trace.recall)
 
 
 def _rec_before_finetune(est: Any) -> float | None:
@@ -355,6 +399,11 @@ def format_probe(report: ProbeReport) -> str:
     before = ("" if report.rec_loss_before_finetune is None
               else f"; at the end of the warm-up {report.rec_loss_before_finetune:.3f}")
     lines.append(f"reconstruction loss L_rec on these demos: {report.rec_loss:.3f}{before}")
+    if report.recall:
+        r = report.recall
+        lines.append(f"the recalled past, rms position error in action units: {r['model']:.3g} "
+                     f"(the first {EARLY_ACTIONS} actions, recalled after a third of the episode: "
+                     f"{r['early']:.3g}; the K-coefficient basis alone: {r['basis']:.3g})")
     if report.num_codes:
         lines.append(f"codebook: perplexity {report.perplexity:.1f} of {report.num_codes} codes, "
                      f"{report.codes_used} used, {report.num_codes - report.codes_used} dead")
