@@ -79,6 +79,7 @@ def main() -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for (name, pts), marker in zip(groups.items(), "osD^v<>p*"):
@@ -89,6 +90,11 @@ def main() -> None:
             ax.annotate(label.rsplit(" ", 2)[0] if name.endswith("switches") else label,
                         (x, y), fontsize=6, xytext=(3, 2), textcoords="offset points")
     ax.set_xscale("log")
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+    ticks = [t for t in (1, 2, 3, 5, 10, 20, 50, 100)
+             if min(p[0] for g in groups.values() for p in g) / 1.5 <= t
+             <= max(p[0] for g in groups.values() for p in g) * 1.5]
+    ax.set_xticks(ticks, [str(t) for t in ticks])
     ax.set_xlabel("held-out / training head loss (log)")
     ax.set_ylabel("success (%)")
     ax.set_title("Fit gap and success, one point per model")

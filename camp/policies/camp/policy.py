@@ -65,7 +65,8 @@ class CAMP(MemoryParams, DiffusionEstimator):
         training demonstrations apart lets the head fit them by heart (lower training loss,
         higher held-out loss than Diffusion Policy's); dropping it makes the head act from the
         observation too, as classifier-free guidance does with its condition. Inference always
-        uses the code.
+        uses the code. Measured (``docs/results/swap_direct_diagnosis``): 0.5 on Swap-Direct
+        narrows that gap (held-out / training loss 2.7 -> 1.9) but not CAMP's deficit to DP.
     memory_image_keys
         Cameras the memory sees; None = every camera that is not a wrist view.
     schedule
