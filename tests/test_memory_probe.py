@@ -167,36 +167,23 @@ def test_probe_memory_reports_the_trained_memory(demos_and_model):
     json.dumps(report.to_dict())
 
 
-class _ExactMemory:
-    """A memory whose readout gives the exact coefficients of every past window."""
-
-    def __init__(self, basis, actions):
-        from camp.nn.memory import past_windows
-
-        self.basis, self.exact = basis, basis.coefficients(past_windows(actions, basis.window))
-
-    def coefficients(self, h):
-        return self.exact
-
-
 def test_recall_errors_are_in_action_units_and_floor_at_the_basis():
-    from camp.nn.memory import TrajectoryBasis
+    from camp.nn.memory import TrajectoryBasis, past_windows
 
     rng = np.random.default_rng(0)
     actions = torch.as_tensor(np.cumsum(rng.normal(0, 0.05, (60, 2)), 0), dtype=torch.float32)
     scale = torch.tensor([0.5, 0.25])
+    exact = lambda basis: basis.coefficients(past_windows(actions, 60))  # noqa: E731
     dct = TrajectoryBasis("dct", 60, 8, 1.0)
-    errs = mp.recall_errors(_ExactMemory(dct, actions), None, actions, scale)
+    errs = mp.recall_errors(dct, exact(dct), actions, scale)
     torch.testing.assert_close(errs["model"], errs["basis"])  # exact coefficients: the floor
     assert len(errs["model"]) == 60 * 59 // 2  # the real (not padded) slots of every window
     assert float(errs["basis"].mean()) > 0  # 8 of 60 coefficients lose detail
     raw = TrajectoryBasis("raw", 60, 0, 1.0)
-    assert float(mp.recall_errors(_ExactMemory(raw, actions), None, actions,
-                                  scale)["basis"].max()) < 1e-10
+    assert float(mp.recall_errors(raw, exact(raw), actions, scale)["basis"].max()) < 1e-10
     # a readout off by 0.1 in normalized units on dim 0 is off by 0.1 / 0.5 there
-    off = _ExactMemory(raw, actions)
-    off.exact = off.exact + torch.tensor([0.1, 0.0])
-    torch.testing.assert_close(mp.recall_errors(off, None, actions, scale)["model"],
+    off = exact(raw) + torch.tensor([0.1, 0.0])
+    torch.testing.assert_close(mp.recall_errors(raw, off, actions, scale)["model"],
                                torch.full((60 * 59 // 2,), 0.04))
 
 

@@ -150,11 +150,12 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
         enc = net.encode(data.lowdim[pos], images)
         h = mem(net.memory_input(enc, data.actions[pos])[None])[0]
         m, _, idx = net.memory_code(h)
-        rec = reconstruction_loss(mem.coefficients(h), data.targets[pos], mem.basis.weights)
+        coefficients = mem.coefficients(h)
+        rec = reconstruction_loss(coefficients, data.targets[pos], mem.basis.weights)
         rec_sum += float(rec) * n
         rec_n += n
-        for key, err in recall_errors(mem, h, data.actions[pos][:, net.target_dims],
-                                      scale).items():
+        for key, err in recall_errors(mem.basis, coefficients,
+                                      data.actions[pos][:, net.target_dims], scale).items():
             sq[key].append(err)
         hs.append(h.numpy())
         ms.append(m.numpy())
@@ -176,12 +177,14 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
 EARLY_ACTIONS = 40
 
 
-def recall_errors(mem: Any, h: torch.Tensor, actions: torch.Tensor, scale: torch.Tensor
-                  ) -> dict[str, torch.Tensor]:
+def recall_errors(basis: Any, coefficients: torch.Tensor, actions: torch.Tensor,
+                  scale: torch.Tensor) -> dict[str, torch.Tensor]:
     """Squared position errors of the recalled past of one episode, in action units.
 
-    ``h`` ``(T, d_h)`` the memory's states, ``actions`` ``(T, d_a')`` the normalized actions of
-    the reconstructed dims, ``scale`` their normalizer scales. Over every slot of every step's
+    ``basis`` the memory's :class:`camp.nn.memory.TrajectoryBasis`, ``coefficients``
+    ``(T, n_coef, d_a')`` its readout at every step, ``actions`` ``(T, d_a')`` the normalized
+    actions of the reconstructed dims, ``scale`` their normalizer scales (the error sums over
+    those dims, so on a task whose actions mix units it mixes them too). Over every slot of every step's
     window that holds a real action (not the edge padding): ``"model"`` the readout's recall,
     ``"basis"`` what the exact coefficients give (the floor that truncating to ``K`` basis
     vectors leaves), ``"early"`` the readout's recall of the episode's first
@@ -191,13 +194,13 @@ def recall_errors(mem: Any, h: torch.Tensor, actions: torch.Tensor, scale: torch
     """
     from camp.nn.memory import past_windows
 
-    basis, length = mem.basis, mem.basis.window
+    length = basis.window
     windows = past_windows(actions, length)
     t = torch.arange(len(actions))[:, None]
     age = t - 1 - torch.arange(length)[None, :]  # index of the action in each slot
     real = age >= 0
     units = lambda x: ((x - windows) / scale).pow(2).sum(-1)  # noqa: E731
-    model = units(basis.reconstruct(mem.coefficients(h)))
+    model = units(basis.reconstruct(coefficients))
     floor = units(basis.reconstruct(basis.coefficients(windows)))
     early = real & (age < EARLY_ACTIONS) & (t >= len(actions) // 3)
     return {"model": model[real], "basis": floor[real], "early": model[early]}
