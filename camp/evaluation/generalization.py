@@ -72,7 +72,7 @@ def head_loss(est: Any, episodes: Sequence[Any], draws: int = 8, seed: int = 0,
                            torch.device("cpu"), tuple(ref) if ref is not None else None)
     context = None
     if getattr(net, "memory", None) is not None:
-        context = torch.as_tensor(trace_memory(est, episodes).code, dtype=data.chunks.dtype)
+        context = torch.as_tensor(trace_memory(est, episodes, data).code, dtype=data.chunks.dtype)
     gen = torch.Generator().manual_seed(int(seed))
     n = data.chunks.shape[0]
     total = 0.0

@@ -123,8 +123,9 @@ class MemoryTrace:
 
 
 @torch.no_grad()
-def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
-    """Run ``est``'s memory over ``episodes`` (a fitted CAMP with a memory)."""
+def trace_memory(est: Any, episodes: Sequence[Any], data: Any = None) -> MemoryTrace:
+    """Run ``est``'s memory over ``episodes`` (a fitted CAMP with a memory); ``data``: their
+    flat data (:func:`camp.data.flat.build_flat_data` with ``est``'s network), if already built."""
     from camp.data.flat import build_flat_data
     from camp.nn.memory import reconstruction_loss
 
@@ -135,9 +136,10 @@ def trace_memory(est: Any, episodes: Sequence[Any]) -> MemoryTrace:
                          f"CAMP model (a memoryless one still runs camp-cli handover)")
     was = net.training
     net.eval()
-    data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
-                           est.normalizer_, cfg["horizon"], cfg["n_obs_steps"], net,
-                           torch.device("cpu"))
+    if data is None:
+        data = build_flat_data(episodes, spec["obs"], spec["lowdim_keys"], spec["image_keys"],
+                               est.normalizer_, cfg["horizon"], cfg["n_obs_steps"], net,
+                               torch.device("cpu"))
     hs, ms, idxs, obs, which = [], [], [], [], []
     rec_sum, rec_n = 0.0, 0
     mem = net.memory
