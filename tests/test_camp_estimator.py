@@ -595,3 +595,24 @@ def test_code_dropout_zeroes_that_share_of_the_head_codes(data, monkeypatch, fit
         torch.testing.assert_close(plain.model_.state_dict()[name], value, rtol=0, atol=0)
     with pytest.raises(ValueError, match="code_dropout"):
         CAMP(code_dropout=1.0, **FAST).fit(data)
+
+
+def test_rec_weight_keeps_the_reconstruction_loss_while_the_memory_trains(data):
+    """``rec_weight > 0`` trains the readout and logs ``L_rec`` in the steps where the memory
+    trains (none while it is frozen) and holds the memory closer to its pretraining task than
+    the paper's finetuning; 0 keeps the readout as pretraining left it."""
+    cfg = dict(FAST, warmup_steps=10, finetune_steps=60, log_every=10)
+    plain = CAMP(seed=0, **cfg).fit(data)
+    kept = CAMP(seed=0, rec_weight=1.0, **cfg).fit(data)
+    rows = [r for r in kept.history_["metrics"] if "train/loss_dp" in r]
+    assert all(("train/loss_rec" in r) == (r["train/frozen"] == 0.0) for r in rows)
+    assert not any("train/loss_rec" in r for r in plain.history_["metrics"])
+    ids = {id(p) for p in kept.model_.readout_parameters()}
+    readout = [n for n, p in kept.model_.named_parameters() if id(p) in ids]
+    assert readout
+    assert any(not torch.equal(kept.model_.state_dict()[n], plain.model_.state_dict()[n])
+               for n in readout), "the readout did not train"
+    rec = [e.history_["summary"]["rec_loss_after_training"] for e in (plain, kept)]
+    assert rec[1] < rec[0], rec
+    with pytest.raises(ValueError, match="rec_weight"):
+        CAMP(rec_weight=-1.0, **FAST).fit(data)

@@ -27,7 +27,7 @@ _MEMORY: dict[str, Any] = {
     "hidden_dim": 64, "num_layers": 2, "recon_target": "dct", "num_coefficients": 32,
     "memory_window": None, "gamma": 1.0, "lambda_cons": 1.0, "cons_offsets": (1, 2, 4, 8),
     "vq": True, "codebook_size": 128, "commitment": 0.25, "code_dim": 32, "code_norm": False,
-    "code_dropout": 0.0,
+    "code_dropout": 0.0, "rec_weight": 0.0,
     "memory_image_keys": None, "schedule": "staged", "pretrain_steps": 20000,
     "pretrain_lr": 1e-4, "alpha": 0.1, "memory_batch_size": 16,
 }
@@ -41,7 +41,8 @@ MEMORY_PRESETS: dict[str, dict[str, Any]] = {
 }
 
 # memory settings that checkpoints of earlier camps lack, with the value they were trained with
-MEMORY_LEGACY_DEFAULTS: dict[str, Any] = {"code_norm": False, "code_dropout": 0.0}
+MEMORY_LEGACY_DEFAULTS: dict[str, Any] = {"code_norm": False, "code_dropout": 0.0,
+                                                 "rec_weight": 0.0}
 
 PRESETS: dict[str, dict[str, Any]] = {name: {**HEAD_PRESETS[name], **MEMORY_PRESETS[name]}
                                       for name in HEAD_PRESETS}
@@ -70,6 +71,7 @@ class MemoryParams:
     code_dim: int | None = None
     code_norm: bool | None = None
     code_dropout: float | None = None
+    rec_weight: float | None = None
     memory_image_keys: list | None = None
     schedule: str | None = None
     pretrain_steps: int | None = None
@@ -92,3 +94,5 @@ def validate(cfg: dict[str, Any]) -> None:
         raise ValueError(f"pretrain_steps must be >= 0, got {cfg['pretrain_steps']}")
     if not 0.0 <= float(cfg["code_dropout"]) < 1.0:
         raise ValueError(f"code_dropout is a probability in [0, 1), got {cfg['code_dropout']}")
+    if float(cfg["rec_weight"]) < 0.0:
+        raise ValueError(f"rec_weight weighs a loss and must be >= 0, got {cfg['rec_weight']}")

@@ -67,6 +67,12 @@ class CAMP(MemoryParams, DiffusionEstimator):
         observation too, as classifier-free guidance does with its condition. Inference always
         uses the code. Measured (``docs/results/swap_direct_diagnosis``): 0.5 on Swap-Direct
         narrows that gap (held-out / training loss 2.7 -> 1.9) but not CAMP's deficit to DP.
+    rec_weight
+        Weight of the memory's pretraining loss ``L_rec + lambda_cons L_cons`` kept in the
+        head training while the memory trains (beyond the paper; 0 = the paper, which drops it
+        after pretraining and freezes the readout). Why: once the head fits, the commitment term
+        of ``L_VQ`` moves the LSTM far more than the action loss does, and the memory forgets
+        how to recall the past; this holds it to that task.
     memory_image_keys
         Cameras the memory sees; None = every camera that is not a wrist view.
     schedule

@@ -14,6 +14,12 @@ the memory through time.
 With ``code_dropout`` > 0 each head sample's code is zeroed with that probability (beyond the
 paper: the head must act from the observation too, rather than fit the training demonstrations
 through their codes).
+With ``rec_weight`` > 0 the memory keeps its pretraining loss while it trains with the head:
+``rec_weight * (L_rec + lambda_cons L_cons)`` over the episodes of the step joins ``L_DP + L_VQ``
+and the readout trains at the LSTM's learning rate (beyond the paper, which drops ``L_rec`` after
+pretraining; why: measured on Swap-Direct, the commitment term of ``L_VQ`` pulls the LSTM about
+20 times harder than ``L_DP`` once the head fits, and the memory's recall of the past coarsens
+from 41 to 76 px during finetuning).
 
 Schedules (``cfg["schedule"]``), head steps ``W = warmup_steps``, ``F = finetune_steps``:
 
@@ -186,16 +192,23 @@ class MemoryTrainer(HeadTrainer):
     # --- the memory in head training ----------------------------------------------------------
     def _param_groups(self, memory_lr_scale: float) -> list[dict[str, Any]]:
         """The head's and encoders' groups, and the LSTM's at ``lr * memory_lr_scale``; the
-        readout is frozen (no reconstruction loss after pretraining)."""
+        readout is frozen unless ``rec_weight`` keeps the reconstruction loss, and then it joins
+        the LSTM's group."""
+        keep_rec = self._keeps_rec_loss()
         for p in self.net.readout_parameters():
-            p.requires_grad_(False)
+            p.requires_grad_(keep_rec)
         groups = super()._param_groups(memory_lr_scale)
         self._memory_group = None  # its index, for the learning rate in the log
         if self.net.memory is not None:
             self._memory_group = len(groups)
-            groups.append({"params": self.net.memory_parameters(),
-                           "lr": self.cfg["lr"] * memory_lr_scale})
+            params = self.net.memory_parameters()
+            if keep_rec:
+                params = params + self.net.readout_parameters()
+            groups.append({"params": params, "lr": self.cfg["lr"] * memory_lr_scale})
         return groups
+
+    def _keeps_rec_loss(self) -> bool:
+        return self.net.memory is not None and float(self.cfg["rec_weight"]) > 0.0
 
     def _before_head(self, saved: dict[str, Any] | None, start: int, frozen_steps: int,
                      stage: str) -> None:
@@ -240,18 +253,30 @@ class MemoryTrainer(HeadTrainer):
                                    device=valid.device)
             rows, cols = valid[pick, 0], valid[pick, 1]
             pos, h = sidx[rows, cols], hs[rows, cols]
-        code, vq_loss, idx = net.memory_code(h)
+        losses = {}
+        code, losses["loss_vq"], idx = net.memory_code(h)
+        if not frozen and self._keeps_rec_loss():
+            rec, cons = self._memory_losses(hs, sidx, smask)
+            losses["loss_rec"] = rec
+            losses["rec_term"] = float(self.cfg["rec_weight"]) * (
+                rec + float(self.cfg["lambda_cons"]) * cons)
         p_drop = float(self.cfg["code_dropout"])
         if p_drop > 0.0:  # never draws when off, so runs without it keep their random stream
             keep = torch.rand(code.shape[0], generator=self.gen) >= p_drop
             code = code * keep.to(code)[:, None]
-        return HeadBatch(pos, frozen, code, vq_loss, aux={"codes": idx})
+        terms = [v for k, v in losses.items() if k != "loss_rec" and v is not None]
+        return HeadBatch(pos, frozen, code, sum(terms) if terms else None,
+                         aux={"codes": idx, **losses})
 
     def _record(self, batch: HeadBatch) -> dict[str, float]:
-        if batch.loss is None or self.net.vq is None:
-            return {}
-        self.codes_seen.append(batch.aux["codes"].detach().reshape(-1).cpu())
-        return {"train/loss_vq": batch.loss.item()}
+        aux = batch.aux or {}
+        out = {}
+        if aux.get("loss_rec") is not None:
+            out["train/loss_rec"] = aux["loss_rec"].item()
+        if aux.get("loss_vq") is not None and self.net.vq is not None:
+            self.codes_seen.append(aux["codes"].detach().reshape(-1).cpu())
+            out["train/loss_vq"] = aux["loss_vq"].item()
+        return out
 
     def _log_extra(self, metrics: dict[str, float]) -> None:
         if getattr(self, "_memory_group", None) is not None:
