@@ -37,6 +37,8 @@ def gradient_norms(est, episodes, batches: int = 8, seed: int = 0) -> dict[str, 
     net.train()
 
     def norm(loss: torch.Tensor) -> float:
+        if not loss.requires_grad:  # a constant (L_VQ without a quantizer)
+            return 0.0
         grads = torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
         return float(torch.sqrt(sum((g ** 2).sum() for g in grads if g is not None)))
 
