@@ -17,9 +17,9 @@ through their codes).
 With ``rec_weight`` > 0 the memory keeps its pretraining loss while it trains with the head:
 ``rec_weight * (L_rec + lambda_cons L_cons)`` over the episodes of the step joins ``L_DP + L_VQ``
 and the readout trains at the LSTM's learning rate (beyond the paper, which drops ``L_rec`` after
-pretraining; why: measured on Swap-Direct, the commitment term of ``L_VQ`` pulls the LSTM about
-20 times harder than ``L_DP`` once the head fits, and the memory's recall of the past coarsens
-from 41 to 76 px during finetuning).
+pretraining; why: at the end of the frozen warm-up the commitment term of ``L_VQ`` pulls the
+LSTM about 30 times harder than ``L_DP`` (``scripts/memory_gradients.py``), and on Swap-Direct
+the memory's recall of the past coarsens from 41 to 76 px during finetuning).
 
 Schedules (``cfg["schedule"]``), head steps ``W = warmup_steps``, ``F = finetune_steps``:
 
@@ -253,29 +253,26 @@ class MemoryTrainer(HeadTrainer):
                                    device=valid.device)
             rows, cols = valid[pick, 0], valid[pick, 1]
             pos, h = sidx[rows, cols], hs[rows, cols]
-        losses = {}
-        code, losses["loss_vq"], idx = net.memory_code(h)
+        code, loss, idx = net.memory_code(h)
+        aux = {"codes": idx, "loss_vq": loss}
         if not frozen and self._keeps_rec_loss():
             rec, cons = self._memory_losses(hs, sidx, smask)
-            losses["loss_rec"] = rec
-            losses["rec_term"] = float(self.cfg["rec_weight"]) * (
+            aux["loss_rec"] = rec
+            loss = loss + float(self.cfg["rec_weight"]) * (
                 rec + float(self.cfg["lambda_cons"]) * cons)
         p_drop = float(self.cfg["code_dropout"])
         if p_drop > 0.0:  # never draws when off, so runs without it keep their random stream
             keep = torch.rand(code.shape[0], generator=self.gen) >= p_drop
             code = code * keep.to(code)[:, None]
-        terms = [v for k, v in losses.items() if k != "loss_rec" and v is not None]
-        return HeadBatch(pos, frozen, code, sum(terms) if terms else None,
-                         aux={"codes": idx, **losses})
+        return HeadBatch(pos, frozen, code, loss, aux=aux)
 
     def _record(self, batch: HeadBatch) -> dict[str, float]:
-        aux = batch.aux or {}
         out = {}
-        if aux.get("loss_rec") is not None:
-            out["train/loss_rec"] = aux["loss_rec"].item()
-        if aux.get("loss_vq") is not None and self.net.vq is not None:
-            self.codes_seen.append(aux["codes"].detach().reshape(-1).cpu())
-            out["train/loss_vq"] = aux["loss_vq"].item()
+        if "loss_rec" in batch.aux:
+            out["train/loss_rec"] = batch.aux["loss_rec"].item()
+        if "loss_vq" in batch.aux and self.net.vq is not None:
+            self.codes_seen.append(batch.aux["codes"].detach().reshape(-1).cpu())
+            out["train/loss_vq"] = batch.aux["loss_vq"].item()
         return out
 
     def _log_extra(self, metrics: dict[str, float]) -> None:
