@@ -44,11 +44,7 @@ def gradient_norms(est, episodes, batches: int = 8, seed: int = 0) -> dict[str, 
 
     sums: dict[str, float] = {}
     for _ in range(batches):
-        hs, sidx, smask = trainer._memory_forward(trainer._sample_episodes())
-        valid = smask.nonzero()
-        pick = torch.as_tensor(trainer.rng.integers(0, len(valid), int(cfg["batch_size"])))
-        rows, cols = valid[pick, 0], valid[pick, 1]
-        pos, h = sidx[rows, cols], hs[rows, cols]
+        (hs, sidx, smask), pos, h = trainer.episode_batch()
         code, loss_vq, _ = net.memory_code(h)
         cond = net.condition(trainer._history_features(pos, False), code)
         loss_dp = net.head.loss(data.chunks[pos], cond, trainer.gen)

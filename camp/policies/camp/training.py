@@ -247,12 +247,7 @@ class MemoryTrainer(HeadTrainer):
             pos = self._random_steps()
             h = self.h_cache[pos]
         else:
-            hs, sidx, smask = self._memory_forward(self._sample_episodes())
-            valid = smask.nonzero()
-            pick = torch.as_tensor(self.rng.integers(0, len(valid), int(self.cfg["batch_size"])),
-                                   device=valid.device)
-            rows, cols = valid[pick, 0], valid[pick, 1]
-            pos, h = sidx[rows, cols], hs[rows, cols]
+            (hs, sidx, smask), pos, h = self.episode_batch()
         code, loss, idx = net.memory_code(h)
         aux = {"codes": idx, "loss_vq": loss}
         if not frozen and self._keeps_rec_loss():
@@ -265,6 +260,17 @@ class MemoryTrainer(HeadTrainer):
             keep = torch.rand(code.shape[0], generator=self.gen) >= p_drop
             code = code * keep.to(code)[:, None]
         return HeadBatch(pos, frozen, code, loss, aux=aux)
+
+    def episode_batch(self) -> tuple[tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+                                     torch.Tensor, torch.Tensor]:
+        """The LSTM over ``memory_batch_size`` whole episodes, ``(h, idx, mask)``, and
+        ``batch_size`` of their steps drawn: flat step indices and their ``h_t``."""
+        hs, sidx, smask = self._memory_forward(self._sample_episodes())
+        valid = smask.nonzero()
+        pick = torch.as_tensor(self.rng.integers(0, len(valid), int(self.cfg["batch_size"])),
+                               device=valid.device)
+        rows, cols = valid[pick, 0], valid[pick, 1]
+        return (hs, sidx, smask), sidx[rows, cols], hs[rows, cols]
 
     def _record(self, batch: HeadBatch) -> dict[str, float]:
         out = {}
