@@ -42,7 +42,7 @@ MEMORY_PRESETS: dict[str, dict[str, Any]] = {
 
 # memory settings that checkpoints of earlier camps lack, with the value they were trained with
 MEMORY_LEGACY_DEFAULTS: dict[str, Any] = {"code_norm": False, "code_dropout": 0.0,
-                                                 "rec_weight": 0.0}
+                                          "rec_weight": 0.0}
 
 PRESETS: dict[str, dict[str, Any]] = {name: {**HEAD_PRESETS[name], **MEMORY_PRESETS[name]}
                                       for name in HEAD_PRESETS}
