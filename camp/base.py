@@ -275,7 +275,8 @@ class BasePolicy:
         return cfg, spec, normalizer, net, data
 
     def fit(self, dataset: Any, run_dir: str | Path | None = None,
-            save_every_minutes: float = 5.0, snapshot_every: int = 0) -> "BasePolicy":
+            save_every_minutes: float = 5.0, snapshot_every: int = 0,
+            memory_from: str | Path | None = None) -> "BasePolicy":
         """Train on demonstrations.
 
         Parameters
@@ -296,6 +297,12 @@ class BasePolicy:
             EMA weights) every this many head steps, as ``snapshots/step_<N>/`` with a
             ``snapshot.json`` of the step and the CPU time so far: the points of a learning
             curve (:mod:`camp.evaluation.curves`). 0 takes none. Training is not changed.
+        memory_from
+            CAMP only: a ``pretrained_memory.pt`` (or the run folder of a fit that wrote one)
+            of this setting up to its head-training hyperparameters, on the same data and seed;
+            the fit takes its memory pretraining from there instead of repeating it, and ends
+            as it would have (:mod:`camp.policies.camp.pretrained`). Another setting's file is
+            refused, naming what differs.
 
         Returns
         -------
@@ -327,6 +334,7 @@ class BasePolicy:
                                     distributed.split_batches(cfg, distributed.world_size()),
                                     distributed.stream_seed(int(self.seed)), logger,
                                     bool(self.verbose) and main, state)
+            self._attach_pretraining(trainer, cfg, spec, data, memory_from)
             if rdir is not None and snapshot_every > 0 and main:
                 trainer.snapshot = _Snapshots(self, rdir / "snapshots", int(snapshot_every),
                                               net, normalizer, cfg, spec)
@@ -352,6 +360,14 @@ class BasePolicy:
                 raise KeyboardInterrupt(f"stopped as asked; the finished fit is in "
                                         f"{rdir / 'checkpoint'}")
         return self
+
+    def _attach_pretraining(self, trainer: Any, cfg: dict, spec: dict, data: Any,
+                            memory_from: str | Path | None) -> None:
+        """Where a method with a memory pretraining keeps it and takes it (CAMP); the others
+        have none to take."""
+        if memory_from is not None:
+            raise ValueError(f"{self._method} has no memory pretraining to take from "
+                             f"{memory_from}: memory_from (--memory-from) is for CAMP")
 
     # --- inference -------------------------------------------------------------------------------
     def _init_inference(self) -> None:

@@ -54,11 +54,17 @@ from cli import RESUME_HINT
               help="Be worker I of N (0-based): run the jobs j with j %% N == I, e.g. one per "
                    "machine sharing --out; then `--table-only` writes the table from what "
                    "they wrote.")
+@click.option("--memory-from", type=click.Path(exists=True, file_okay=False), default=None,
+              help="Another bench folder: each CAMP job takes its memory pretraining from the "
+                   "job of the same name there (or its camp job, for camp-freeze, "
+                   "camp-finetune, camp-novq) when that one kept it; a variant of the head "
+                   "training then skips its pretraining, to the same result.")
 @click.option("--quiet", is_flag=True)
 def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_demos: tuple,
           train_seeds: tuple, eval_episodes: int | None, workers: int | None,
           obs_mode: str | None, overrides: tuple, action_noise: float, n_videos: int,
-          table_only: bool, jobs: int, shard: str | None, quiet: bool) -> None:
+          table_only: bool, jobs: int, shard: str | None, memory_from: str | None,
+          quiet: bool) -> None:
     """Collect, train CAMP and DP, evaluate, and write a table beside the paper's numbers."""
     from camp.evaluation.bench import BenchConfig, run_bench, run_sharded
     from cli.train import _parse_overrides
@@ -83,7 +89,8 @@ def bench(suite: str, preset: str, out: str, tasks: tuple, methods: tuple, n_dem
                       train_seeds=list(train_seeds) or None, eval_episodes=eval_episodes,
                       workers=workers, obs_mode=obs_mode,
                       overrides=_parse_overrides(overrides), action_noise=action_noise,
-                      n_videos=n_videos, table_only=table_only, shard=part)
+                      n_videos=n_videos, table_only=table_only, shard=part,
+                      memory_from=Path(memory_from) if memory_from else None)
     click.get_current_context().meta[RESUME_HINT] = "the same command resumes where this stopped"
     try:
         if jobs > 1 and not table_only:

@@ -52,10 +52,15 @@ def _parse_overrides(pairs: tuple[str, ...]) -> dict:
 @click.option("--snapshot-every", default=0, show_default=True, type=click.IntRange(min=0),
               help="Save the policy every N head steps under RUN/snapshots/ (the points of a "
                    "learning curve: camp-cli curve); 0 saves none.")
+@click.option("--memory-from", type=click.Path(exists=True),
+              help="CAMP: take the memory pretraining from this run folder (or its "
+                   "pretrained_memory.pt) instead of repeating it; it must be this setting's up "
+                   "to the head training (another commitment, rec_weight, step count, U-Net...) "
+                   "on the same demos and seed, and the fit then ends as if it had pretrained.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def train(task: str, demos: str, method: str, preset: str, out: str | None, run_dir: str | None,
           seed: int, device: str, overrides: tuple[str, ...], num_processes: int,
-          snapshot_every: int, quiet: bool) -> None:
+          snapshot_every: int, memory_from: str | None, quiet: bool) -> None:
     """Train a policy on demonstrations; the run folder holds config, metrics and checkpoint/.
 
     The training state is saved in the run folder every few minutes and when stopped; the same
@@ -83,12 +88,17 @@ def train(task: str, demos: str, method: str, preset: str, out: str | None, run_
         return
     if num_processes > 1 and "LOCAL_RANK" not in os.environ:
         _launch(num_processes, folder, task, demos, method, preset, seed, device, overrides,
-                snapshot_every, quiet)
+                snapshot_every, quiet, memory_from)
         return
     main = os.environ.get("RANK", "0") == "0"  # under torchrun, rank 0 speaks
     if main:
         click.echo(f"training {method} ({preset}) on {len(dataset)} demos of {task} -> {folder}")
-    est.fit(dataset, run_dir=folder, snapshot_every=snapshot_every)
+    try:
+        est.fit(dataset, run_dir=folder, snapshot_every=snapshot_every, memory_from=memory_from)
+    except (ValueError, FileNotFoundError) as e:
+        if memory_from is None:
+            raise
+        raise click.UsageError(str(e)) from e
     if main:
         _say_next(task, demos, folder, snapshot_every)
 
@@ -124,7 +134,8 @@ def _say_next(task: str, demos: str, folder: Path, snapshot_every: int) -> None:
 
 
 def _launch(n: int, folder: Path, task: str, demos: str, method: str, preset: str, seed: int,
-            device: str, overrides: tuple[str, ...], snapshot_every: int, quiet: bool) -> None:
+            device: str, overrides: tuple[str, ...], snapshot_every: int, quiet: bool,
+            memory_from: str | None = None) -> None:
     """Run this training on ``n`` processes under torchrun, all in the one run folder."""
     from camp.distributed import launch_command
 
@@ -134,6 +145,8 @@ def _launch(n: int, folder: Path, task: str, demos: str, method: str, preset: st
         args += ["--set", pair]
     if snapshot_every:
         args += ["--snapshot-every", str(snapshot_every)]
+    if memory_from:
+        args += ["--memory-from", str(memory_from)]
     if quiet:
         args.append("--quiet")
     click.echo(f"training {method} ({preset}) on {n} processes (torchrun) -> {folder}")

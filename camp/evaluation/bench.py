@@ -147,6 +147,10 @@ class BenchConfig:
     n_videos: int = 2
     # (i, n): run only the jobs j of the grid with j % n == i (one of n workers)
     shard: tuple[int, int] | None = None
+    # another bench's folder: each CAMP job takes its memory pretraining from the job of the same
+    # name there (runs/<name>/pretrained_memory.pt) when it has one; the result is the same as
+    # pretraining here (camp.policies.camp.pretrained), so it is not part of the setting
+    memory_from: Path | None = None
 
 
 def _noise_tag(action_noise: float) -> str:
@@ -244,7 +248,8 @@ def run_bench(cfg: BenchConfig, progress: bool = True) -> dict:
             _log(f"{name}: trained model exists")
         else:
             _log(f"{name}: training ({cfg.preset})")
-            est.fit(str(demos), run_dir=str(out / "runs" / name))
+            est.fit(str(demos), run_dir=str(out / "runs" / name),
+                    memory_from=_pretrained_memory(cfg, name, method))
             est.save(str(model_dir))
         eval_path = out / "evals" / f"{name}.json"
         if eval_path.exists():
@@ -367,6 +372,29 @@ def _collect_once(demos: Path, collect: Any, what: str, poll_s: float = 5.0) -> 
         _log(f"{what}: collected by another worker ({demos})")
 
 
+def _pretrained_memory(cfg: BenchConfig, name: str, method: str) -> Path | None:
+    """The pretrained memory of job ``name`` in ``cfg.memory_from``: that job's own, else that of
+    the ``camp`` job of the same task, demos and seed when ``method`` differs from CAMP in the
+    head training alone (``camp-freeze``, ``camp-finetune``, ``camp-novq``); None when there is
+    none or the method has no pretraining (it is then pretrained here, to the same result)."""
+    from camp.policies import METHODS
+    from camp.policies.camp.pretrained import FILE_NAME, HEAD_TRAINING_ONLY
+
+    cls, params = METHODS[method]
+    if cfg.memory_from is None or cls != "CAMP" or params.get("schedule") == "joint":
+        return None
+    runs = Path(cfg.memory_from) / "runs"
+    names = [name]
+    if method != "camp" and set(params) <= HEAD_TRAINING_ONLY:
+        names.append(name.replace(f"__{method}__", "__camp__", 1))
+    for n in names:
+        if (runs / n / FILE_NAME).exists():
+            _log(f"{name}: memory pretraining taken from {runs / n / FILE_NAME}")
+            return runs / n / FILE_NAME
+    _log(f"{name}: no pretrained memory in {runs} ({' or '.join(names)}); pretraining here")
+    return None
+
+
 def command_args(cfg: BenchConfig) -> list[str]:
     """The ``camp-cli bench`` arguments of ``cfg`` (without ``--table-only`` and ``--shard``)."""
     args = ["--suite", cfg.suite, "--preset", cfg.preset, "--out", str(cfg.out)]
@@ -389,6 +417,8 @@ def command_args(cfg: BenchConfig) -> list[str]:
         args += ["--action-noise", f"{cfg.action_noise:g}"]
     if cfg.n_videos != 2:
         args += ["--videos", str(cfg.n_videos)]
+    if cfg.memory_from is not None:
+        args += ["--memory-from", str(cfg.memory_from)]
     # JSON values, as --set parses them (a list must not carry spaces into the shell line)
     for k, v in cfg.overrides.items():
         args += ["--set", f"{k}={json.dumps(v, separators=(',', ':'))}"]

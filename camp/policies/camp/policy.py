@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from camp.policies.camp import pretrained
 from camp.policies.camp.configuration import PRESETS, MemoryParams, validate
 from camp.policies.camp.modeling import CAMPNetwork
 from camp.policies.camp.training import MemoryTrainer
@@ -131,6 +132,24 @@ class CAMP(MemoryParams, DiffusionEstimator):
         if net.memory is not None:
             summary["rec_loss_after_training"] = trainer.dataset_rec_loss()
         return raw_state, summary, steps
+
+    def _attach_pretraining(self, trainer: MemoryTrainer, cfg: dict[str, Any],
+                            spec: dict[str, Any], data: Any, memory_from: Any) -> None:
+        """The pretraining's setting key, for the ``pretrained_memory.pt`` the fit writes, and
+        the file to take the pretraining from (:mod:`camp.policies.camp.pretrained`)."""
+        from camp import distributed
+
+        world = distributed.world_size()
+        trainer.pretraining_key = lambda: {
+            **pretrained.setting_key(self._method, int(self.seed), cfg, spec, data),
+            "world_size": world}
+        if memory_from is None:
+            return
+        if not cfg["use_memory"] or cfg["schedule"] == "joint" or int(cfg["pretrain_steps"]) <= 0:
+            raise ValueError(f"this CAMP has no memory pretraining (use_memory "
+                             f"{cfg['use_memory']}, schedule {cfg['schedule']!r}, pretrain_steps "
+                             f"{cfg['pretrain_steps']}) to take from {memory_from}")
+        trainer.memory_from = pretrained.resolve(memory_from)
 
     def _report(self, summary: dict[str, float]) -> None:
         if "rec_loss_after_training" not in summary:

@@ -36,12 +36,14 @@ simply has no gradients while frozen.
 from __future__ import annotations
 
 import warnings
+from pathlib import Path
 from typing import Any, Sequence
 
 import torch
 
 from camp.nn.memory import consistency_loss, reconstruction_loss
 from camp.nn.vq import perplexity, usage
+from camp.policies.camp import pretrained
 from camp.policies.dp.training import HeadBatch, HeadTrainer
 from camp.progress import progress_bar
 from camp.training import RunningMean, adamw, cosine_schedule
@@ -60,6 +62,10 @@ class MemoryTrainer(HeadTrainer):
         super().__init__(*args, **kwargs)
         self.h_cache: torch.Tensor | None = None
         self.codes_seen: list[torch.Tensor] = []
+        # the pretraining's setting key, a callable (:mod:`camp.policies.camp.pretrained`; set
+        # by the estimator), and a pretrained-memory file to take the pretraining from
+        self.pretraining_key = None
+        self.memory_from: Path | None = None
 
     # --- pieces -------------------------------------------------------------------------------
     def _sample_episodes(self) -> list[int]:
@@ -164,6 +170,12 @@ class MemoryTrainer(HeadTrainer):
         opt = adamw(params, lr=cfg["pretrain_lr"], weight_decay=cfg["weight_decay"])
         sched = cosine_schedule(opt, cfg["lr_warmup_steps"], steps)
         mean = RunningMean()
+        # the initial state's digest: kept in the training state, so that a resumed
+        # pretraining can still write its pretrained-memory file at the end
+        digest = pretrained.start_digest(net, self) if saved is None else saved.get("start_digest")
+        if saved is None and self.memory_from is not None:
+            self._take_pretraining(digest, steps, opt, sched, mean)
+            return
         start = 0 if saved is None else self._restore(saved, opt, sched, mean)
         if saved is not None and saved.get("complete"):
             return
@@ -181,13 +193,49 @@ class MemoryTrainer(HeadTrainer):
             mean.add(**{"pretrain/loss_rec": rec.item(), "pretrain/loss_cons": cons.item(),
                         "pretrain/loss": loss.item()})
             self._log_if_due("pretrain", step, steps, mean, sched, bar, ("rec", "pretrain/loss_rec"))
-            self._save_if_due("pretrain", step + 1, opt, sched, mean)
+            self._save_if_due("pretrain", step + 1, opt, sched, mean, start_digest=digest)
         self.summary["pretrain_final_loss_rec"] = self.dataset_rec_loss()
         self.summary["rec_loss_mean_past"] = self.mean_past_rec_loss()
         self.logger.log("pretrain", steps, {"pretrain/dataset_loss_rec":
                                             self.summary["pretrain_final_loss_rec"]})
         self._warn_if_memory_learned_nothing()
-        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True)
+        self._write_pretraining(digest)
+        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True,
+                          start_digest=digest)
+
+    def _write_pretraining(self, digest: str | None) -> None:
+        """Keep the end of the pretraining in the run folder, for other fits to take."""
+        if self.state is None or not self.state.writer or self.pretraining_key is None:
+            return
+        if digest is None:  # resumed from a training state written before the digest was kept
+            if self.verbose:
+                print(f"[camp] no {pretrained.FILE_NAME} written: this pretraining began in a "
+                      f"training state without its start digest")
+            return
+        pretrained.save(self.state.path.parent / pretrained.FILE_NAME, self.pretraining_key(),
+                        digest, self.net, self)
+
+    def _take_pretraining(self, digest: str, steps: int, opt: torch.optim.Optimizer, sched: Any,
+                          mean: RunningMean) -> None:
+        """End the pretraining where ``memory_from``'s ended (the same setting and data, so the
+        same weights and random streams that pretraining here would give)."""
+        saved = pretrained.load(self.memory_from, self.pretraining_key(), digest)
+        loaded = self.net.load_state_dict(saved["weights"], strict=False)
+        if loaded.unexpected_keys or set(pretrained.pretrained_state(self.net)) - set(saved["weights"]):
+            raise ValueError(f"{self.memory_from} holds other modules than this network's "
+                             f"memory and encoders: pretrain here (drop --memory-from)")
+        self.rng.bit_generator.state = saved["rng"]
+        self.gen.set_state(saved["gen"])
+        torch.random.set_rng_state(saved["torch_rng"])
+        self.summary = dict(saved["summary"])
+        self.logger.reset(saved["history"])
+        if self.verbose:
+            print(f"[camp] memory pretraining taken from {self.memory_from} (this setting's, "
+                  f"on these demos: as if pretrained here)")
+        self._warn_if_memory_learned_nothing()
+        self._write_pretraining(digest)
+        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True,
+                          start_digest=digest)
 
     # --- the memory in head training ----------------------------------------------------------
     def _param_groups(self, memory_lr_scale: float) -> list[dict[str, Any]]:
