@@ -170,9 +170,9 @@ class MemoryTrainer(HeadTrainer):
         opt = adamw(params, lr=cfg["pretrain_lr"], weight_decay=cfg["weight_decay"])
         sched = cosine_schedule(opt, cfg["lr_warmup_steps"], steps)
         mean = RunningMean()
-        # the initial state's digest: kept in the training state, so that a resumed
-        # pretraining can still write its pretrained-memory file at the end
-        digest = pretrained.start_digest(net, self) if saved is None else saved.get("start_digest")
+        # taken before a saved state is loaded: a resumed fit starts from the same fresh
+        # weights and streams as the one it resumes
+        digest = pretrained.start_digest(net, self)
         if saved is None and self.memory_from is not None:
             self._take_pretraining(digest, steps, opt, sched, mean)
             return
@@ -193,24 +193,18 @@ class MemoryTrainer(HeadTrainer):
             mean.add(**{"pretrain/loss_rec": rec.item(), "pretrain/loss_cons": cons.item(),
                         "pretrain/loss": loss.item()})
             self._log_if_due("pretrain", step, steps, mean, sched, bar, ("rec", "pretrain/loss_rec"))
-            self._save_if_due("pretrain", step + 1, opt, sched, mean, start_digest=digest)
+            self._save_if_due("pretrain", step + 1, opt, sched, mean)
         self.summary["pretrain_final_loss_rec"] = self.dataset_rec_loss()
         self.summary["rec_loss_mean_past"] = self.mean_past_rec_loss()
         self.logger.log("pretrain", steps, {"pretrain/dataset_loss_rec":
                                             self.summary["pretrain_final_loss_rec"]})
         self._warn_if_memory_learned_nothing()
         self._write_pretraining(digest)
-        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True,
-                          start_digest=digest)
+        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True)
 
-    def _write_pretraining(self, digest: str | None) -> None:
+    def _write_pretraining(self, digest: str) -> None:
         """Keep the end of the pretraining in the run folder, for other fits to take."""
         if self.state is None or not self.state.writer or self.pretraining_key is None:
-            return
-        if digest is None:  # resumed from a training state written before the digest was kept
-            if self.verbose:
-                print(f"[camp] no {pretrained.FILE_NAME} written: this pretraining began in a "
-                      f"training state without its start digest")
             return
         pretrained.save(self.state.path.parent / pretrained.FILE_NAME, self.pretraining_key(),
                         digest, self.net, self)
@@ -234,8 +228,7 @@ class MemoryTrainer(HeadTrainer):
                   f"on these demos: as if pretrained here)")
         self._warn_if_memory_learned_nothing()
         self._write_pretraining(digest)
-        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True,
-                          start_digest=digest)
+        self._save_if_due("pretrain", steps, opt, sched, mean, force=True, complete=True)
 
     # --- the memory in head training ----------------------------------------------------------
     def _param_groups(self, memory_lr_scale: float) -> list[dict[str, Any]]:
