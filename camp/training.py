@@ -173,6 +173,13 @@ class Trainer:
             "gen": self.gen.get_state(), "summary": dict(self.summary),
             "history": list(self.logger.history), **extra})
 
+    def _restore_streams(self, saved: dict[str, Any]) -> None:
+        """The random streams, summary and log of a saved state."""
+        self.rng.bit_generator.state = saved["rng"]
+        self.gen.set_state(saved["gen"])
+        self.summary = dict(saved["summary"])
+        self.logger.reset(saved["history"])
+
     def _restore(self, saved: dict[str, Any], opt: torch.optim.Optimizer, sched: Any,
                  mean: RunningMean) -> int:
         """Load a saved state into the trainer; returns the step to go on from."""
@@ -180,10 +187,7 @@ class Trainer:
         opt.load_state_dict(saved["opt"])
         sched.load_state_dict(saved["sched"])
         mean.load(saved["mean"])
-        self.rng.bit_generator.state = saved["rng"]
-        self.gen.set_state(saved["gen"])
-        self.summary = dict(saved["summary"])
-        self.logger.reset(saved["history"])
+        self._restore_streams(saved)
         if self.verbose:
             print(f"[camp] resuming {saved['stage']} at step {saved['step']} from "
                   f"{self.state.path}")

@@ -50,7 +50,8 @@ def test_two_process_training_saves_once_and_learns_like_one(demos, tmp_path):
                          timeout=600)
     assert res.returncode == 0, res.stdout + res.stderr
     assert "on 2 processes" in res.stdout
-    assert sorted(p.name for p in two.iterdir()) == ["checkpoint", "config.json", "metrics.jsonl"]
+    assert sorted(p.name for p in two.iterdir()) == ["checkpoint", "config.json", "metrics.jsonl",
+                                                     "pretrained_memory.pt"]
     assert not (two / "train_state.pt").exists()
     l1, l2 = _losses(one), _losses(two)
     assert len(l2) == len(l1)  # one log line per interval: rank 0 alone logs

@@ -52,8 +52,8 @@ def test_variant_from_the_pretrained_memory_equals_its_own_pretraining(data, sou
     for name, value in scratch.model_.state_dict().items():
         assert torch.equal(value, taken.model_.state_dict()[name]), name
     assert _metrics(tmp_path / "taken") == _metrics(tmp_path / "scratch")
-    summary = taken.history_["summary"]
-    assert summary["pretrain_final_loss_rec"] == scratch.history_["summary"]["pretrain_final_loss_rec"]
+    rec = "pretrain_final_loss_rec"
+    assert taken.history_["summary"][rec] == scratch.history_["summary"][rec]
     # the taking fit keeps the pretraining too, so it can serve the next variant
     assert (tmp_path / "taken" / FILE_NAME).exists()
     # and the checkpoint's configuration is the variant's own: the file is a cache, not a setting

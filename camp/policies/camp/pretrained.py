@@ -132,8 +132,8 @@ def load(source: str | Path, key: dict[str, Any], digest: str) -> dict[str, Any]
     theirs = json.loads(state["setting_key"])
     mine = json.loads(json.dumps(key, sort_keys=True))
     if theirs != mine:
-        raise ValueError(f"{path} is the pretraining of another setting ({_differences(theirs, mine)}); "
-                         f"only these may differ: {', '.join(sorted(HEAD_TRAINING_ONLY))}. Drop "
+        raise ValueError(f"{path} is the pretraining of another setting "
+                         f"({_differences(theirs, mine)}); only these may differ: {', '.join(sorted(HEAD_TRAINING_ONLY))}. Drop "
                          f"--memory-from to pretrain this setting's memory")
     if state["start_digest"] != digest:
         raise ValueError(f"{path} started from other initial weights or random streams than "

@@ -215,14 +215,12 @@ class MemoryTrainer(HeadTrainer):
         same weights and random streams that pretraining here would give)."""
         saved = pretrained.load(self.memory_from, self.pretraining_key(), digest)
         loaded = self.net.load_state_dict(saved["weights"], strict=False)
-        if loaded.unexpected_keys or set(pretrained.pretrained_state(self.net)) - set(saved["weights"]):
+        lacking = set(pretrained.pretrained_state(self.net)) - set(saved["weights"])
+        if loaded.unexpected_keys or lacking:
             raise ValueError(f"{self.memory_from} holds other modules than this network's "
                              f"memory and encoders: pretrain here (drop --memory-from)")
-        self.rng.bit_generator.state = saved["rng"]
-        self.gen.set_state(saved["gen"])
+        self._restore_streams(saved)
         torch.random.set_rng_state(saved["torch_rng"])
-        self.summary = dict(saved["summary"])
-        self.logger.reset(saved["history"])
         if self.verbose:
             print(f"[camp] memory pretraining taken from {self.memory_from} (this setting's, "
                   f"on these demos: as if pretrained here)")
