@@ -108,11 +108,16 @@ def test_a_setting_that_changes_the_initial_memory_is_caught_by_the_start_digest
 
 
 def test_cli_train_takes_it_and_refuses_another_settings(data, tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
     from click.testing import CliRunner
 
     from camp.data import DatasetWriter
     from cli.main import cli
 
+    ROOT = Path(__file__).resolve().parents[1]
     demos = tmp_path / "cue.h5"
     with DatasetWriter(demos, "Synthetic/Cue-v0", max_episode_steps=16) as w:
         for i, ep in enumerate(data.episodes):
@@ -120,13 +125,20 @@ def test_cli_train_takes_it_and_refuses_another_settings(data, tmp_path):
     args = ["train", "--task", "Synthetic/Cue-v0", "--demos", str(demos), "--preset", "smoke",
             "--quiet", "--set", "pretrain_steps=30", "--set", "warmup_steps=20",
             "--set", "finetune_steps=20"]
-    res = CliRunner().invoke(cli, args + ["--run-dir", str(tmp_path / "source")])
-    assert res.exit_code == 0, res.output
+    # the source in a process of its own: what a variant takes was written by another process
+    res = subprocess.run([sys.executable, "-m", "cli.main", *args, "--run-dir",
+                          str(tmp_path / "source")], cwd=ROOT, capture_output=True, text=True,
+                         timeout=600)
+    assert res.returncode == 0, res.stdout + res.stderr
     res = CliRunner().invoke(cli, args + ["--run-dir", str(tmp_path / "variant"), "--set",
                                           "commitment=0.01", "--memory-from",
                                           str(tmp_path / "source")])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "variant" / "checkpoint").is_dir()
+    res = CliRunner().invoke(cli, args + ["--run-dir", str(tmp_path / "scratch"), "--set",
+                                          "commitment=0.01"])
+    assert res.exit_code == 0, res.output
+    weights = "checkpoint/model.safetensors"
+    assert (tmp_path / "variant" / weights).read_bytes() == (tmp_path / "scratch" / weights).read_bytes()
     res = CliRunner().invoke(cli, args + ["--run-dir", str(tmp_path / "other"), "--set",
                                           "pretrain_lr=0.01", "--memory-from",
                                           str(tmp_path / "source")])

@@ -11,9 +11,10 @@ streams at that point, the pretraining's summary and log, and two keys of what m
 * the *setting key*: method, seed, the data spec, digests of the demonstrations (observations,
   images, actions, memory targets) and every hyperparameter but :data:`HEAD_TRAINING_ONLY`
   (those the pretraining does not read: the head's training and build, the memory code's);
-* the *start digest*: the pretrained modules' initial weights and buffers and the random
-  streams (the trainer's and torch's global one) as the pretraining started, which would
-  catch a head setting that changed how the memory is initialised.
+* the *start digest*: the pretrained modules' initial weights and buffers and the trainer's
+  random streams as the pretraining started, which would catch a head setting that changed how
+  the memory is initialised. (Training draws nothing from torch's global stream, which some
+  import seeds at random in every process; a resumed fit matches an unstopped one without it.)
 
 A fit given that file (``fit(..., memory_from=...)``, ``camp-cli train --memory-from``,
 ``camp-cli bench --memory-from``) whose keys are the same skips its pretraining and takes the
@@ -89,7 +90,7 @@ def start_digest(net: torch.nn.Module, trainer: Any) -> str:
         h.update(k.encode())
         h.update(_sha1(v).encode())
     h.update(json.dumps(trainer.rng.bit_generator.state, sort_keys=True, default=str).encode())
-    h.update(_sha1(trainer.gen.get_state(), torch.random.get_rng_state()).encode())
+    h.update(_sha1(trainer.gen.get_state()).encode())
     return h.hexdigest()
 
 
@@ -99,7 +100,7 @@ def save(path: Path, key: dict[str, Any], digest: str, net: torch.nn.Module,
     state = {"version": FORMAT_VERSION, "setting_key": json.dumps(key, sort_keys=True),
              "start_digest": digest, "weights": pretrained_state(net),
              "rng": trainer.rng.bit_generator.state, "gen": trainer.gen.get_state(),
-             "torch_rng": torch.random.get_rng_state(), "summary": dict(trainer.summary),
+             "summary": dict(trainer.summary),
              "history": [r for r in trainer.logger.history if r.get("stage") == "pretrain"]}
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")

@@ -220,7 +220,6 @@ class MemoryTrainer(HeadTrainer):
             raise ValueError(f"{self.memory_from} holds other modules than this network's "
                              f"memory and encoders: pretrain here (drop --memory-from)")
         self._restore_streams(saved)
-        torch.random.set_rng_state(saved["torch_rng"])
         if self.verbose:
             print(f"[camp] memory pretraining taken from {self.memory_from} (this setting's, "
                   f"on these demos: as if pretrained here)")
