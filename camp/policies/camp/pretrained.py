@@ -1,8 +1,10 @@
 """One memory pretraining, several finetunings: CAMP's pretrained memory kept and taken again.
 
-Why: a ``cpu``-preset CAMP spends about half its time pretraining the memory, and a search
-over the head training (``commitment``, ``rec_weight``, ``code_dropout``, ``alpha``, the step
-counts, ...) repeats that pretraining for every variant, although it is the same one.
+Why: a search over the head training (``commitment``, ``rec_weight``, ``code_dropout``,
+``alpha``, the step counts, ...) repeats the memory pretraining for every variant, although it
+is the same one; on long episodes that is much of a fit (a ``cpu`` CAMP on one core: 15 of 50
+min on Stack-Lego, ~70 of ~130 on Find-Track-v1 with 9000 pretraining steps; 3 of ~40 on
+Multi-Goals).
 
 Every CAMP fit with a run folder writes ``pretrained_memory.pt`` there when its pretraining
 ends: the pretrained weights (memory, readout, observation encoders), the trainer's random
